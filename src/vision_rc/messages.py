@@ -160,7 +160,7 @@ def _build_project_pool() -> descriptor_pool.DescriptorPool:
     message("SimStatus", [
         ("stamp_ns", U64, None), ("sample", U64, None), ("knot", U64, None),
         ("health", S, None), ("underruns", U32, None), ("refused[]", MSG, ".vision_rc.Count"),
-        ("message", S, None)])
+        ("message", S, None), ("buffer_end", U64, None)])
     del U32, S, B, MSG, D, U64, I32
     pool = descriptor_pool.DescriptorPool()
     pool.Add(fdp)
@@ -922,7 +922,12 @@ class RcStatus:
 
 @dataclass(frozen=True)
 class SimStatus:
-    """Sim progress: last simulated sample and knot, health, underruns, refused chunks."""
+    """Sim progress: last simulated sample and knot, health, underruns, refused chunks.
+
+    ``buffer_end`` is the first sample the sim has no setpoint for: in realtime, once the
+    clock passes it the robot holds the setpoint of sample ``buffer_end - 1`` (an
+    underrun), and a chunk that resumes the stream must start from that setpoint.
+    """
 
     stamp_ns: int
     sample: int
@@ -931,11 +936,13 @@ class SimStatus:
     underruns: int = 0
     refused: Mapping[str, int] = field(default_factory=dict)
     message: str = ""
+    buffer_end: int = 0
 
     def encode(self) -> bytes:
         msg = cast(Any, SimStatusMsg(stamp_ns=self.stamp_ns, sample=self.sample,
                                      knot=self.knot, health=self.health,
-                                     underruns=self.underruns, message=self.message))
+                                     underruns=self.underruns, message=self.message,
+                                     buffer_end=self.buffer_end))
         _counts_to_proto(self.refused, msg.refused)
         return _serialize(msg)
 
@@ -945,7 +952,7 @@ class SimStatus:
         return cls(int(msg.stamp_ns), int(msg.sample), int(msg.knot),
                    _text(str(msg.health), "health"), int(msg.underruns),
                    _counts_from_proto(msg.refused, SIM_STATUS),
-                   _text(str(msg.message), "message", 2000))
+                   _text(str(msg.message), "message", 2000), int(msg.buffer_end))
 
 
 # ---------------------------------------------------------------------------- scene

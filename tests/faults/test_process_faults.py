@@ -25,6 +25,7 @@ from __future__ import annotations
 import contextlib
 import datetime as dt
 import itertools
+import json
 import os
 import re
 import signal
@@ -35,6 +36,7 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from vision_rc import messages as m
@@ -507,3 +509,76 @@ def test_play_refuses_a_damaged_log_naming_it(damaged, which):
     proc = _cli("play", str(damaged[which]), "--rate", "0", "--entry", "tcp/127.0.0.1:17874")
     assert proc.returncode != 0
     assert f"{which}.mcap" in proc.stderr and "Traceback" not in proc.stderr
+
+
+# ------------------------------------------------------------------ realtime underrun
+
+
+def test_a_realtime_underrun_is_followed_by_a_smooth_reentry(tmp_path, launched):
+    """Realtime: the rc is SIGSTOPped long enough for the sim to run out of setpoints.
+
+    The robot holds its last setpoint; after SIGCONT the rc brings it back to the path on
+    a ramp from that setpoint (nothing jumps onto the path: the sim would refuse it), the
+    via-points measured off the path are left out, and the cell learns on."""
+    out = tmp_path / "run"
+    run = LaunchRun([str(short_launch_file(tmp_path)), "--mode", "realtime", "--cycles",
+                     "8", "--entry", "tcp/127.0.0.1:17873", "--out", str(out)])
+    launched.append(run)
+    run.wait_cycle(2, 240)
+    os.kill(run.pid("rc"), signal.SIGSTOP)
+    time.sleep(0.6)  # 3 knots of 0.1 s beyond the rc's 2-knot lookahead; < the 1 s lease
+    os.kill(run.pid("rc"), signal.SIGCONT)
+    code = run.finish(300)
+    assert code == 0, run.text()
+    rc_log = (out / "logs" / "rc.log").read_text()
+    sim_log = (out / "logs" / "sim.log").read_text()
+    assert "sim underrun: the robot holds from sample" in rc_log, rc_log[-3000:]
+    assert "setpoints again after" in sim_log, sim_log[-3000:]
+
+    log = messages(out / "run.mcap", m.SIM_STATUS, m.ROBOT_SETPOINTS, m.RC_STATUS)
+    statuses = [s for _, s in log[m.SIM_STATUS]]
+    assert any(s.health == "underrun" for s in statuses)
+    final = statuses[-1]
+    # nothing the rc sent was refused: the re-entry started where the robot held, and every
+    # later chunk continued it (a chunk that arrived after its samples had passed is only
+    # dropped: wholly behind the sim's clock, it cannot move the robot)
+    assert set(final.refused) <= {"repeated_or_late"}, final.refused
+    # the setpoints the robot followed: every chunk taken from the sample the sim needed
+    # (later ones overwrite nothing; a re-entry starts at the hold)
+    sent = [c for _, c in log[m.ROBOT_SETPOINTS]]
+    chunks = sorted(((c.start_sample, c.positions) for c in sent), key=lambda c: c[0])
+    hold = next(s for s in statuses if s.health == "underrun").buffer_end
+    reentry = [(c.start_sample, c.positions) for c in sent
+               if c.cycle == -1 and c.start_sample >= hold]
+    assert len(reentry) == 1, [(c.start_sample, c.cycle) for c in sent][-20:]
+    start, ramp = reentry[0]
+    s0, before = next((s, q) for s, q in chunks if s < hold <= s + len(q))
+    held = before[hold - 1 - s0]
+    assert np.array_equal(ramp[0], held)  # starts at the held setpoint
+    after = next(q for s, q in chunks if s == start + len(ramp))  # the path continues it
+    # within the joint limits the rc enforces (URDF velocity, effort over inertia), at most
+    # the lead-in's 80 % of the velocity limits, from rest at the held setpoint
+    from vision_rc.kinematics import RobotModel
+    from vision_rc.services.config import load_launch_file
+    from vision_rc.services.rc import LEAD_IN_SPEED, SetpointLimits
+
+    cfg = load_launch_file(tmp_path / "cell.toml").cell_config
+    robot = RobotModel(cfg.urdf, cfg.flange_link)
+    limits = SetpointLimits(robot, cfg.Ts, None, cfg.home)
+    assert limits.violation(np.vstack([ramp, after]), np.vstack([held, held]), start) is None
+    v = np.diff(np.vstack([held, ramp, after[:1]]), axis=0) / cfg.Ts
+    assert np.all(np.abs(v) <= LEAD_IN_SPEED * robot.limits.velocity + 1e-9)
+    # what holding then taking the path where the clock is would have been: a jump
+    jump = np.max(np.abs(after[0] - held) / cfg.Ts / robot.limits.velocity)
+    assert jump > 1.0, jump  # beyond a velocity limit in one sample: the sim refuses that
+    # the via-points measured while holding or on the ramp are left out, not used
+    used = [tuple(k) for _, s in log[m.RC_STATUS]
+            for k in json.loads(s.message).get("used", [])]
+    ignored = [tuple(k) for _, s in log[m.RC_STATUS]
+               for k in json.loads(s.message).get("ignored", [])]
+    assert ignored
+    assert not set(ignored) & set(used)
+    cycles = json.loads((out / "summary.json").read_text())["cycles"]
+    assert len(cycles) == 8
+    rms = [c["true"]["knot_pos_rms"] for c in cycles]
+    assert rms[-1] < rms[0] / 4, rms  # learning goes on after the re-entry

@@ -78,6 +78,26 @@ def test_realtime_underrun_holds_position_and_faults(make_config) -> None:
         assert cell.sample == 31
 
 
+def test_after_an_underrun_only_a_chunk_from_the_held_setpoint_resumes(make_config) -> None:
+    config = make_config(mode="realtime")
+    with Cell(config, np.random.default_rng(0)) as cell:
+        target = cell.home + np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.002])
+        cell.push_setpoints(0, _ramp(cell.home, target, 20))
+        with pytest.raises(FaultError, match="underrun"):
+            cell.run(40)
+        assert cell.holding and cell.buffer_end == 20
+        assert np.array_equal(cell.held_setpoint, target)
+        # where the path would be by now: a small jump, within the velocity limit
+        ahead = target + np.array([0.0, 0.0, 0.0, 0.0, 0.0, 1e-4])
+        with pytest.raises(SetpointError, match="holds its last setpoint.*'.*' at sample 21"):
+            cell.push_setpoints(21, np.tile(ahead, (10, 1)))
+        assert cell.holding
+        cell.push_setpoints(21, _ramp(target, ahead, 10))  # a re-entry from the hold
+        assert not cell.holding
+        cell.run(31)
+        assert cell.sample == 31
+
+
 def test_holding_still_does_not_drift(cell: Cell) -> None:
     cell.push_setpoints(0, np.tile(cell.home, (2000, 1)))
     trace = cell.run(2000, record=True)

@@ -92,6 +92,8 @@ FloatArray = NDArray[np.float64]
 LEAD_IN_SPEED = 0.8
 #: a run of missing via-points longer than this (knots) is not interpolated across
 MAX_INTERPOLATION = 8
+#: the end of a window of samples measured off the path that is still open
+_OPEN = 2**62
 
 
 class SetpointLimits:
@@ -304,6 +306,7 @@ class WorkspaceRC:
         self.bounded: Counter[int] = Counter()
         self.held: Counter[int] = Counter()
         self.ignored: Counter[int] = Counter()
+        self.off_path: Counter[int] = Counter()  # of the ignored: measured off the path
         self.filled: Counter[int] = Counter()
         self.unfilled: list[int] = []  # stream knots with nothing to predict them from yet
         self.steps: list[StepEvent] = []
@@ -311,6 +314,10 @@ class WorkspaceRC:
         self.cycle_errors: defaultdict[int, list[float]] = defaultdict(list)
         self.report: dict[str, list[Any]] = {"used": [], "held": [], "ignored": [],
                                              "filled": [], "events": []}
+        self.history: deque[tuple[int, FloatArray]] = deque(maxlen=2 * self.n + 8)
+        self.sent_end = 0  # the first sample after every chunk handed out
+        self.untrusted: list[tuple[int, int]] = []  # [from, to) samples off the path
+        self.reentry_from = 0  # where the last re-entry starts moving (sample)
         self.learning_enabled = safety.learning  # False: apply control points as they are
         self.learned_from: str | None = None
         if safety.learned is not None:
@@ -340,6 +347,14 @@ class WorkspaceRC:
             return
         if s >= self.j:
             self._refuse("future", f"(cycle {e.cycle}, via {e.via_index}) is from the future")
+            return
+        if self.untrusted and self._untrusted(e.cycle, e.via_index):
+            # measured while the robot held or returned to the path after an underrun
+            self.resolved.add(s)
+            self.ignored[e.cycle] += 1
+            self.off_path[e.cycle] += 1
+            self.report["ignored"].append([e.cycle, e.via_index])
+            self._fill(s)
             return
         if not e.accepted:
             self.resolved.add(s)
@@ -634,22 +649,9 @@ class WorkspaceRC:
     def _lead_in(self, total: int, q_path: FloatArray) -> FloatArray:
         """Home to the path: a quintic over ``total`` samples that arrives at
         ``q_path[0]`` with the path's velocity and acceleration (no velocity step)."""
-        Ts = self.Ts
-        v1 = (q_path[1] - q_path[0]) / Ts
-        a1 = (q_path[2] - 2 * q_path[1] + q_path[0]) / Ts**2
-        duration = total * Ts
-        # q(t) = sum c_k t^k with q, q', q'' given at t = 0 (home, at rest) and t = duration
-        t = duration
-        A = np.array([[1, 0, 0, 0, 0, 0], [0, 1, 0, 0, 0, 0], [0, 0, 2, 0, 0, 0],
-                      [1, t, t**2, t**3, t**4, t**5],
-                      [0, 1, 2 * t, 3 * t**2, 4 * t**3, 5 * t**4],
-                      [0, 0, 2, 6 * t, 12 * t**2, 20 * t**3]])
-        zero = np.zeros_like(self.home)
-        B = np.vstack([self.home, zero, zero, q_path[0], v1, a1])
-        coeffs = np.linalg.solve(A, B)
-        times = np.arange(total) * Ts
-        q = np.asarray(np.vander(times, 6, increasing=True) @ coeffs, dtype=np.float64)
-        speed = np.abs(np.diff(np.vstack([q, q_path[:1]]), axis=0)) / Ts
+        q = _quintic(self.home, total, q_path, self.Ts)
+        duration = total * self.Ts
+        speed = np.abs(np.diff(np.vstack([q, q_path[:1]]), axis=0)) / self.Ts
         vmax = self.robot.limits.velocity
         if np.any(speed > LEAD_IN_SPEED * vmax):
             need = float(np.max(speed / (LEAD_IN_SPEED * vmax))) * duration
@@ -662,20 +664,128 @@ class WorkspaceRC:
 
     def next_chunk(self) -> tuple[int, FloatArray]:
         """Control point ``j`` through the generator and IK: ``(knot, q (N, nq))``."""
+        knot, q = self._path_chunk()
+        t0 = time.perf_counter()
+        chunk = self._safe(q, knot * self.N)
+        self.timing["ik"] += time.perf_counter() - t0
+        return knot, chunk
+
+    def _close_cycle(self) -> None:
+        """Before control point ``j``: a cycle whose errors are all in (or given up on) ends."""
+        last = self.j - self.n + self.r  # the last error this control point needed
+        if last >= 0 and (last + 1) % self.n == 0:
+            done = last // self.n
+            self.completed = done
+            log.info("cycle %d: %d errors used, %d refused by the tracker %s, %d missing, %d "
+                     "held back by the outlier gate, %d while learning was off, %d off the "
+                     "path (re-entry), %d filled from the trusted ones; %d control points "
+                     "bounded", done, self.used[done], self.rejected[done],
+                     dict(self.rejected_reasons[done]), self.missing[done], self.held[done],
+                     self.ignored[done] - self.off_path[done], self.off_path[done],
+                     self.filled[done], self.bounded[done])
+            self.end_cycle(done)
+
+    def _path_chunk(self) -> tuple[int, FloatArray]:
+        """The joint setpoints of control point ``j`` (not yet checked against the limits)."""
+        self._close_cycle()
         t0 = time.perf_counter()
         index = self.rc.next_index
         point = self._bound(index, self.rc.next_control_point(), self.j)
         samples = self.gen.push(point)
         knot = self.schedule.first_cyclic_knot + self.j
         t1 = time.perf_counter()
-        chunk = self._safe(self._ik_chunk(self._poses(samples)), knot * self.N)
+        q = self._ik_chunk(self._poses(samples))
         self.timing["generator"] += t1 - t0
         self.timing["ik"] += time.perf_counter() - t1
         self.last_desired = self.task.pose_from_vector(samples[0])
         self.j += 1
         if len(self.resolved) > 4 * self.n:
             self.resolved = {s for s in self.resolved if s >= self.j - 2 * self.n}
-        return knot, chunk
+        return knot, q
+
+    # ------------------------------------------------------------------- re-entry
+
+    def remember(self, start_sample: int, q: FloatArray) -> None:
+        """Keep a chunk handed to the sim (to know what it holds after an underrun)."""
+        self.history.append((start_sample, q))
+        self.sent_end = max(self.sent_end, start_sample + len(q))
+
+    def _setpoint_at(self, sample: int) -> FloatArray | None:
+        for start, q in reversed(self.history):
+            if start <= sample < start + len(q):
+                return np.asarray(q[sample - start], dtype=np.float64)
+        return None
+
+    def reenter(self, status: msg.SimStatus, move_from: int
+                ) -> list[tuple[int, FloatArray]]:
+        """Bring the robot back to the path after a realtime underrun.
+
+        The sim holds the setpoint of ``status.buffer_end - 1`` and the path's clock has
+        run on. Returns ``[(start sample, q), ...]``: a chunk that holds that setpoint up to
+        ``move_from`` and then moves on a quintic that arrives at the path at the start of
+        a later knot with the path's velocity and acceleration (the lead-in's rule: within
+        :data:`LEAD_IN_SPEED` of the velocity limits and within the acceleration limits),
+        then the path from that knot on. Path knots the robot cannot be back on in time are
+        skipped (generated, so the generator and the IK stay continuous, never sent). The
+        via-points from the hold to one knot after the return are measured off the path:
+        their errors are left out (filled from the trusted ones, as missing ones are).
+        With no feasible return within two cycles, or an unknown held setpoint, the rc
+        faults and the robot keeps holding.
+        """
+        N = self.N
+        hold_from = status.buffer_end
+        q_hold = self._setpoint_at(hold_from - 1)
+        if q_hold is None:
+            self._raise_fault("reentry", f"the sim holds the setpoint of sample {hold_from - 1}"
+                              ", which this rc no longer knows")
+            return []
+        first = max(hold_from, status.sample)  # the sim takes it from where its clock is
+        move_from = max(move_from, first)
+        rest = np.vstack([q_hold, q_hold])
+        for _ in range(2 * self.n):
+            knot, q = self._path_chunk()
+            total = knot * N - move_from
+            if total < N or self.fault is not None:
+                continue
+            ramp = _quintic(q_hold, total, q, self.Ts)
+            chunk = np.vstack([np.tile(q_hold, (move_from - first, 1)), ramp])
+            fast = np.abs(np.diff(np.vstack([chunk, q[:1]]), axis=0)) / self.Ts
+            if np.any(fast > LEAD_IN_SPEED * self.limits.velocity):
+                continue
+            if self.limits.violation(np.vstack([chunk, q]), rest, first) is not None:
+                continue
+            self.q_sent = chunk[-2:].copy()
+            q = self._safe(q, knot * N)
+            self.untrusted = [w for w in self.untrusted if not w[0] <= hold_from < w[1]]
+            self.untrusted.append((hold_from, (knot + 1) * N))
+            self.reentry_from = move_from
+            text = (f"sim underrun: the robot holds from sample {hold_from}; re-entry from the "
+                    f"held setpoint at sample {move_from}, back on the path at knot {knot} "
+                    f"(sample {knot * N}); errors of the via-points in samples "
+                    f"[{hold_from}, {(knot + 1) * N}) are left out")
+            log.warning("%s", text)
+            self.report["events"].append(text)
+            return [(first, chunk), (knot * N, q)]
+        if self.fault is None:
+            self._raise_fault("reentry", f"no return to the path within {2 * self.n} knots "
+                              "keeps the joint limits")
+        return []
+
+    def hold_seen(self, hold_from: int) -> None:
+        """The sim says it holds from ``hold_from``: nothing measured from there on is
+        trusted until a re-entry says when the robot is back on the path."""
+        if not any(lo <= hold_from < hi for lo, hi in self.untrusted):
+            self.untrusted.append((hold_from, _OPEN))
+
+    def hold_ended(self, sample: int) -> None:
+        """The sim follows setpoints again at ``sample`` without a re-entry of this rc (it
+        took a chunk that started at its held setpoint): trusted again a knot later."""
+        self.untrusted = [(lo, hi if hi != _OPEN else sample + self.N)
+                          for lo, hi in self.untrusted]
+
+    def _untrusted(self, cycle: int, via_index: int) -> bool:
+        sample = self.schedule.via_sample(cycle, via_index)
+        return any(lo <= sample < hi for lo, hi in self.untrusted)
 
     def status_messages(self) -> list[str]:
         """What went into the update since the last status, as JSON texts (then cleared).
@@ -714,10 +824,30 @@ class WorkspaceRC:
         return max(0, self.j - 1) // self.n
 
 
-def _chunk_message(rc: WorkspaceRC, knot: int, q: FloatArray) -> bytes:
+def _quintic(q0: FloatArray, total: int, q_path: FloatArray, Ts: float) -> FloatArray:
+    """``total`` samples from ``q0`` at rest to ``q_path[0]`` (the sample after the last),
+    arriving with the velocity and acceleration of ``q_path[:3]`` (no velocity step)."""
+    v1 = (q_path[1] - q_path[0]) / Ts
+    a1 = (q_path[2] - 2 * q_path[1] + q_path[0]) / Ts**2
+    # q(t) = sum c_k t^k with q, q', q'' given at t = 0 (at rest) and t = total Ts
+    t = total * Ts
+    A = np.array([[1, 0, 0, 0, 0, 0], [0, 1, 0, 0, 0, 0], [0, 0, 2, 0, 0, 0],
+                  [1, t, t**2, t**3, t**4, t**5],
+                  [0, 1, 2 * t, 3 * t**2, 4 * t**3, 5 * t**4],
+                  [0, 0, 2, 6 * t, 12 * t**2, 20 * t**3]])
+    zero = np.zeros_like(q0)
+    B = np.vstack([q0, zero, zero, q_path[0], v1, a1])
+    coeffs = np.linalg.solve(A, B)
+    times = np.arange(total) * Ts
+    return np.asarray(np.vander(times, 6, increasing=True) @ coeffs, dtype=np.float64)
+
+
+def _chunk_message(rc: WorkspaceRC, start: int, q: FloatArray, path: bool = True) -> bytes:
+    """``path=False``: a chunk that is not a knot span of the path (a re-entry), cycle -1."""
+    knot = start // rc.N
     first = rc.schedule.first_cyclic_knot
-    cycle = (knot - first) // rc.n if knot >= first else -1
-    return msg.SetpointChunk(knot * rc.N, rc.Ts_ns, q, cycle, knot).encode()
+    cycle = (knot - first) // rc.n if path and knot >= first else -1
+    return msg.SetpointChunk(start, rc.Ts_ns, q, cycle, knot).encode()
 
 
 def run(launch: LaunchFile, transport: Transport, stop: threading.Event, *,
@@ -793,20 +923,39 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event, *,
 
     recent: deque[tuple[int, bytes]] = deque(maxlen=2 * rc.n + lookahead)
 
-    def publish(knot: int, q: FloatArray) -> None:
-        payload = _chunk_message(rc, knot, q)
+    def publish(start: int, q: FloatArray, path: bool = True) -> None:
+        knot = start // rc.N
+        payload = _chunk_message(rc, start, q, path)
         recent.append((knot, payload))
+        rc.remember(start, q)
         pubs[msg.ROBOT_SETPOINTS].put(payload)
-        stamp = knot * rc.N * rc.Ts_ns
+        stamp = start * rc.Ts_ns
         pubs[msg.RC_DESIRED_POSE].put(msg.PoseStamped(stamp, "base", rc.last_desired).encode())
         publish_status(stamp, knot)
 
     publish_cycle_start()
     for knot, q in rc.start():
-        publish(knot, q)
+        publish(knot * rc.N, q)
+    sim_state: msg.SimStatus | None = None
+    reentry_from: int | None = None  # the sample a re-entry sent starts moving at
     log.info("rc streaming: n = %d, N = %d, degree %d, kp = %g I6, %s", rc.n, rc.N,
              rc.degree, rc.kp, cfg.mode)
+    def read_sim_status() -> None:
+        nonlocal sim_state, sim_knot
+        while (status := sim_status.try_recv()) is not None:
+            try:
+                sim_state = msg.SimStatus.decode(status)
+                sim_knot = sim_state.knot
+            except DecodeError:
+                rc.refused["sim_status_decode"] += 1
+        if sim_state is not None and sim_state.health == "underrun":
+            rc.hold_seen(sim_state.buffer_end)  # before any error measured while it holds
+        elif sim_state is not None and sim_state.health == "ok":
+            rc.hold_ended(sim_state.sample)
+
     while not stop.is_set():
+        if realtime:
+            read_sim_status()
         drain()
         if sim_gone():  # nothing goes out until the sim is back
             payload = errors.recv(timeout=0.2)
@@ -814,11 +963,29 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event, *,
                 rc.take(payload)
             continue
         if realtime:
-            while (status := sim_status.try_recv()) is not None:
-                try:
-                    sim_knot = msg.SimStatus.decode(status).knot
-                except DecodeError:
-                    rc.refused["sim_status_decode"] += 1
+            read_sim_status()
+            if (sim_state is not None and sim_state.health == "underrun"
+                    and rc.fault is None
+                    and (reentry_from is None or sim_state.sample >= reentry_from)):
+                # the robot holds and the path has run on: no path chunk can continue the
+                # stream. Once the sim's clock has passed all that was sent (nothing in
+                # flight can land after the re-entry), bring it back to the path.
+                if sim_state.sample >= rc.sent_end:
+                    cycle_before = rc.j // rc.n
+                    chunks = rc.reenter(sim_state, sim_state.sample + (lookahead + 1) * rc.N)
+                    for i, (start, q) in enumerate(chunks):
+                        publish(start, q, path=i > 0)
+                    if rc.j // rc.n != cycle_before:
+                        publish_cycle_start()
+                    reentry_from = rc.reentry_from if chunks else None
+                    sim_state = None
+                payload = errors.recv(timeout=0.005)
+                if payload is not None:
+                    rc.take(payload)
+                continue
+            if (reentry_from is not None and sim_state is not None
+                    and sim_state.health == "ok" and sim_state.sample >= reentry_from):
+                reentry_from = None  # back on the path
             if rc.schedule.first_cyclic_knot + rc.j > sim_knot + lookahead:
                 payload = errors.recv(timeout=0.005)
                 if payload is not None:
@@ -878,18 +1045,8 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event, *,
                 rc.give_up(needed)
         if sim_gone():
             continue  # nothing goes out until the sim is back
-        last = rc.j - rc.n + rc.r  # the last error this control point needed
-        if last >= 0 and (last + 1) % rc.n == 0:
-            done = last // rc.n
-            rc.completed = done
-            log.info("cycle %d: %d errors used, %d refused by the tracker %s, %d missing, %d "
-                     "held back by the outlier gate, %d while learning was off, %d filled from "
-                     "the trusted ones; %d control points bounded", done, rc.used[done],
-                     rc.rejected[done], dict(rc.rejected_reasons[done]), rc.missing[done],
-                     rc.held[done], rc.ignored[done], rc.filled[done], rc.bounded[done])
-            rc.end_cycle(done)
         knot, q = rc.next_chunk()
-        publish(knot, q)
+        publish(knot * rc.N, q)
         if rc.j % rc.n == 1:
             publish_cycle_start()
     log.info("rc stopped at cycle %d knot %d; refused %s", rc.cycle,

@@ -146,7 +146,7 @@ class SimService:
         cell = self.cell
         self.pub[msg.SIM_STATUS].put(msg.SimStatus(
             cell.stamp_ns, cell.sample, cell.sample // self.schedule.N, self.health,
-            self.underruns, dict(self.refused), message).encode())
+            self.underruns, dict(self.refused), message, cell.buffer_end).encode())
 
     # ---------------------------------------------------------------- setpoints
 

@@ -61,6 +61,10 @@ __all__ = ["CameraFaults", "Cell", "CellTrace", "CellTruth", "SetpointError"]
 FloatArray = NDArray[np.float64]
 FrameSink = Callable[["RGBDFrame"], None]
 
+#: after a realtime underrun, how far (rad) the first setpoint of a chunk resuming the
+#: stream may be from the held one (the rc's re-entry starts exactly there)
+RESUME_TOLERANCE_RAD = 1e-9
+
 
 class SetpointError(VisionRCError, ValueError):
     """A setpoint chunk was refused (limits, shape, continuity); nothing was buffered."""
@@ -168,6 +172,7 @@ class Cell:
         self._chunks: deque[tuple[int, FloatArray]] = deque()
         self._buffer_end = 0
         self._last_setpoint = self.home.copy()
+        self._holding = False
         self._triggers: dict[int, tuple[int | None, int | None]] = {}
         self._sink: FrameSink | None = None
         self._camera: Any = None
@@ -256,6 +261,7 @@ class Cell:
         self._chunks.clear()
         self._buffer_end = self.sample
         self._last_setpoint = r.copy()
+        self._holding = False
         self._wall_anchor = None
         self._reading = self._encode(self.drives.theta)
 
@@ -265,6 +271,22 @@ class Cell:
     def next_setpoint_sample(self) -> int:
         """The sample the next chunk must start at."""
         return max(self._buffer_end, self.sample)
+
+    @property
+    def buffer_end(self) -> int:
+        """First sample of the stream without a setpoint (in realtime the clock may have
+        passed it: the robot then holds the setpoint of ``buffer_end - 1``)."""
+        return self._buffer_end
+
+    @property
+    def holding(self) -> bool:
+        """Whether the robot holds its last setpoint after an underrun (realtime)."""
+        return self._holding
+
+    @property
+    def held_setpoint(self) -> FloatArray:
+        """The last setpoint applied (what the robot holds after an underrun)."""
+        return self._last_setpoint.copy()
 
     @property
     def buffered_until(self) -> int:
@@ -288,6 +310,10 @@ class Cell:
         The chunk must start at :attr:`next_setpoint_sample`. Refused as a whole, with
         the reason, if any setpoint is outside its position limit or needs a joint
         velocity above its limit (from the previous setpoint, buffered or applied).
+        After a realtime underrun the robot holds its last setpoint and the path has
+        moved on without it: a chunk that resumes the stream must start at the held
+        setpoint (within :data:`RESUME_TOLERANCE_RAD`) -- a re-entry that brings the
+        robot back to the path -- and one that would jump onto the path is refused.
         """
         chunk = np.array(q_chunk, dtype=float)
         if chunk.ndim != 2 or chunk.shape[1] != self.nq or chunk.shape[0] == 0:
@@ -303,6 +329,15 @@ class Cell:
                                 f"{expected} (chunks are contiguous and never rewrite the past "
                                 "or skip ahead)")
         self._check_positions(chunk, start_sample)
+        if self._holding:
+            jump = np.abs(chunk[0] - self._last_setpoint)
+            if np.max(jump) > RESUME_TOLERANCE_RAD:
+                j = int(np.argmax(jump))
+                raise SetpointError(
+                    f"setpoint refused: after the underrun the robot holds its last setpoint; "
+                    f"this chunk starts {jump[j]:.6g} rad away from it on joint "
+                    f"{self.joint_names[j]!r} at sample {start_sample} (a chunk resuming the "
+                    "stream must start at the held setpoint and ramp back to the path)")
         previous = self._chunks[-1][1][-1] if self._chunks else self._last_setpoint
         speed = np.abs(np.diff(np.vstack([previous, chunk]), axis=0)) / self.Ts
         vmax = self.limits.velocity
@@ -316,6 +351,7 @@ class Cell:
         chunk.setflags(write=False)
         self._chunks.append((start_sample, chunk))
         self._buffer_end = start_sample + len(chunk)
+        self._holding = False
 
     def move_chunk(self, q_target: ArrayLike, speed_scale: float = 0.25) -> FloatArray:
         """Setpoints of a smooth (cosine) move from the last setpoint to ``q_target``.
@@ -396,6 +432,7 @@ class Cell:
                 self._last_setpoint = setpoint
             else:  # realtime underrun: hold position
                 setpoint = self._last_setpoint
+                self._holding = True
                 underrun = (f"setpoint underrun at sample {k}: holding the last setpoint "
                             f"(buffer ended at sample {self._buffer_end})")
             states = get_states(body, joints, physicsClientId=cid)
