@@ -206,6 +206,8 @@ ROBOT_JOINT_STATES: Final = "robot/joint_states"
 CAMERA_RGB: Final = "camera/rgb"
 CAMERA_DEPTH: Final = "camera/depth"
 CAMERA_INFO: Final = "camera/info"
+#: ``sim/status`` message of a sim that has run out of setpoints and waits (lockstep)
+SIM_WAITING: Final = "waiting for setpoints"
 TRACKER_POSE: Final = "tracker/pose"
 TRACKER_ERROR: Final = "tracker/error"
 RC_CONTROL_POINTS: Final = "rc/control_points"

@@ -368,6 +368,7 @@ class ZenohTransport:
 
         self.cell = config.cell
         self.config = config
+        zenoh.try_init_log_from_env()  # type: ignore[no-untyped-call]  # RUST_LOG=zenoh=warn
         self._session = zenoh.open(zenoh_config(config))
         self._alive: AliveSet | None = None
         self._entities: list[Closeable] = []

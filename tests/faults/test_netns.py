@@ -15,8 +15,11 @@ launch is told that the tracker is remote (``--remote tracker``).
 2. The veth end in the tracker's namespace is set down mid-run: the rc and launch
    notice the tracker is gone (lease 1 s), learning freezes, and both see it back once
    the link is up again and zenoh has reconnected. Unlike a stopped tracker on one host,
-   the sim pauses while the link is down (its publications to the unreachable peer
-   block); the test measures the pause and holds it to the time the tracker is gone.
+   the sim pauses while the link is down: a reliable put of a camera image towards the
+   unreachable peer blocks, and zenoh loses some of the rc's setpoint chunks to the
+   sim on the cell host; the sim's heartbeat ("waiting for setpoints") makes the rc
+   resend them. The test measures the pause and holds it to the time the tracker is
+   gone.
 
 Needs root (``ip netns add``); skips with the reason when it is refused.
 """
@@ -213,14 +216,18 @@ def test_a_tracker_on_another_host_converges_as_on_one_and_survives_a_cut_link(
     lost = text.count("never arrived (lost in transport)")
     print(f"\n[faults] cycles with a truth message lost on the cell host during the cut: {lost}")
     log = messages(out / "run.mcap", m.SIM_STATUS, m.RC_STATUS, m.TRACKER_ERROR)
-    # the sim does not keep going through the cut on two hosts (on one host it does):
-    # its status, frames and truth stop until the tracker is back. Measured, and held to
-    # "never longer than the tracker is gone", and the sim runs on afterwards
+    # the sim pauses during the cut on two hosts (on one host it does not): its image
+    # puts block towards the unreachable peer, and zenoh loses some of the rc's chunks
+    # to the sim on the cell host; the heartbeat and the resend end the pause instead of
+    # leaving rc and sim waiting for each other. Held to "never longer than the tracker
+    # is gone" plus detection, and the sim runs on afterwards
     status = [(t / 1e9, s.knot) for t, s in log[m.SIM_STATUS]]
-    gaps = [(b[0] - a[0], a[0]) for a, b in itertools.pairwise(status)
+    moved = [status[0]] + [b for a, b in itertools.pairwise(status) if b[1] > a[1]]
+    gaps = [(b[0] - a[0], a[0]) for a, b in itertools.pairwise(moved)
             if t_cut - 1.0 < b[0] and a[0] < t_rc_back + 5.0]
-    stall, _ = max(gaps)
-    report_latency("link cut: longest pause of the sim's status during the cut", stall)
+    stall, since = max(gaps)
+    report_latency("link cut: longest time without a new knot of the sim", stall)
+    report_latency("link cut: ... it began after the cut", since - t_cut)
     assert stall < (t_rc_back - t_cut) + DETECT_S
     after = [k for t, k in status if t > t_rc_back]
     assert max(after) - min(after) >= 12  # a whole cycle once the tracker is back

@@ -89,7 +89,7 @@ def test_after_an_underrun_only_a_chunk_from_the_held_setpoint_resumes(make_conf
         assert np.array_equal(cell.held_setpoint, target)
         # where the path would be by now: a small jump, within the velocity limit
         ahead = target + np.array([0.0, 0.0, 0.0, 0.0, 0.0, 1e-4])
-        with pytest.raises(SetpointError, match="holds its last setpoint.*'.*' at sample 21"):
+        with pytest.raises(SetpointError, match=r"holds its last setpoint.*'.*' at sample 21"):
             cell.push_setpoints(21, np.tile(ahead, (10, 1)))
         assert cell.holding
         cell.push_setpoints(21, _ramp(target, ahead, 10))  # a re-entry from the hold

@@ -940,6 +940,27 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event, *,
     reentry_from: int | None = None  # the sample a re-entry sent starts moving at
     log.info("rc streaming: n = %d, N = %d, degree %d, kp = %g I6, %s", rc.n, rc.N,
              rc.degree, rc.kp, cfg.mode)
+    def poll_sim(timeout: float = 0.0) -> None:
+        """Lockstep: the sim's progress; a sim that says it waits for setpoints this rc
+        has sent lost them in transport: they go out again (it drops what it has)."""
+        nonlocal sim_knot
+        while (status := (sim_status.recv(timeout=timeout) if timeout > 0
+                          else sim_status.try_recv())) is not None:
+            timeout = 0.0
+            try:
+                state = msg.SimStatus.decode(status)
+            except DecodeError:
+                rc.refused["sim_status_decode"] += 1
+                continue
+            sim_knot = max(sim_knot, state.knot)
+            if state.message == msg.SIM_WAITING and state.buffer_end < rc.sent_end:
+                lost = [p for k, p in recent if (k + 1) * rc.N > state.buffer_end]
+                log.warning("the sim waits at sample %d for setpoints sent up to sample %d "
+                            "(lost in transport): %d chunks resent", state.buffer_end,
+                            rc.sent_end, len(lost))
+                for payload in lost:
+                    pubs[msg.ROBOT_SETPOINTS].put(payload)
+
     def read_sim_status() -> None:
         nonlocal sim_state, sim_knot
         while (status := sim_status.try_recv()) is not None:
@@ -998,19 +1019,10 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event, *,
             t_wait = time.perf_counter()
             while not stop.is_set():
                 sim_gone()  # says so while the rc waits for a sim that is gone
-                while (status := sim_status.try_recv()) is not None:
-                    try:
-                        sim_knot = max(sim_knot, msg.SimStatus.decode(status).knot)
-                    except DecodeError:
-                        rc.refused["sim_status_decode"] += 1
+                poll_sim()
                 if rc.schedule.first_cyclic_knot + rc.j <= sim_knot + rc.n:
                     break
-                status = sim_status.recv(timeout=0.2)
-                if status is not None:
-                    try:
-                        sim_knot = max(sim_knot, msg.SimStatus.decode(status).knot)
-                    except DecodeError:
-                        rc.refused["sim_status_decode"] += 1
+                poll_sim(timeout=0.2)
             rc.timing["waiting for the sim"] += time.perf_counter() - t_wait
             if stop.is_set():
                 break
@@ -1036,6 +1048,7 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event, *,
                     if payload is not None:
                         rc.take(payload)
                         drain()
+                    poll_sim()  # a sim starved of lost chunks renders no frames
                     needed = rc.needed()
                 rc.timing["waiting for errors"] += time.perf_counter() - t_wait
                 if stop.is_set():

@@ -30,6 +30,12 @@ real occlusion or a knocked camera; the bump is logged and said in ``sim/status`
 Frames are rendered here (not through the cell's frame sink) at every via-point instant
 and every ``1 / camera_rate_hz``, so the time of physics, rendering, encoding and
 scoring can be told apart (logged at exit).
+
+While it waits for setpoints the sim repeats its status every
+:data:`STATUS_HEARTBEAT_S` with the message ``"waiting for setpoints"`` and where its
+buffer ends: a status or a chunk lost in transport (zenoh loses some while a peer's
+link is cut, tests/faults/test_netns.py) then cannot leave the rc and the sim waiting
+for each other -- the rc resends what the sim does not have.
 """
 
 from __future__ import annotations
@@ -65,6 +71,10 @@ def desired_task_path(task: Task, degree: int, N: int) -> FloatArray:
     """One period of the desired marker positions in the task frame, ``(n N, 3)``."""
     positions = task.task_T_marker[:, :3, 3]
     return sample_periodic(periodic_control_points(positions, degree), degree, N)
+
+
+#: while it waits for setpoints (lockstep) the sim repeats its status this often (s)
+STATUS_HEARTBEAT_S = 0.5
 
 
 def _stride(N: int, target: int = 10) -> int:
@@ -324,6 +334,7 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event) -> int:
         sim.publish_start()
         log.info("sim ready: %s, N = %d, stride %d samples", cfg.mode, cfg.N, sim.stride)
         realtime = cfg.mode == "realtime"
+        last_status = time.monotonic()
         while not stop.is_set():
             if cell.buffered_until > cell.sample:
                 payload = setpoints.try_recv()  # never wait while there is work
@@ -343,8 +354,16 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event) -> int:
                 # a knot at a time, so a stop request never waits for a long buffer
                 sim.advance(min(cell.buffered_until, cell.sample + sim.schedule.N))
                 sim.publish_status()
+                last_status = time.monotonic()
             elif got:
                 sim.publish_status()
+                last_status = time.monotonic()
+            elif time.monotonic() - last_status > STATUS_HEARTBEAT_S:
+                # waiting for setpoints: say again where the cell is and that it waits, so
+                # neither a lost status nor a lost chunk leaves the rc and the sim waiting
+                # for each other (the rc resends what the sim does not have)
+                sim.publish_status(msg.SIM_WAITING)
+                last_status = time.monotonic()
         sim.publish_status("stopped")
         if cell.hidden_frames:
             log.info("fault injection: the marker was hidden in %d of %d frames",
