@@ -571,6 +571,12 @@ def test_a_realtime_underrun_is_followed_by_a_smooth_reentry(tmp_path, launched)
     # what holding then taking the path where the clock is would have been: a jump
     jump = np.max(np.abs(after[0] - held) / cfg.Ts / robot.limits.velocity)
     assert jump > 1.0, jump  # beyond a velocity limit in one sample: the sim refuses that
+    a = np.diff(v, axis=0) / cfg.Ts
+    print(f"\n[faults] realtime underrun: hold from sample {hold}, re-entry chunk "
+          f"{start}..{start + len(ramp)} ({len(ramp)} samples); peak |v| / v_max "
+          f"{np.max(np.abs(v) / robot.limits.velocity):.3f}, peak |a| / a_max "
+          f"{np.max(np.abs(a) / limits.acceleration):.4f}; a jump onto the path would have "
+          f"been {jump:.0f} x v_max in one sample")
     # the via-points measured while holding or on the ramp are left out, not used
     used = [tuple(k) for _, s in log[m.RC_STATUS]
             for k in json.loads(s.message).get("used", [])]
@@ -581,4 +587,6 @@ def test_a_realtime_underrun_is_followed_by_a_smooth_reentry(tmp_path, launched)
     cycles = json.loads((out / "summary.json").read_text())["cycles"]
     assert len(cycles) == 8
     rms = [c["true"]["knot_pos_rms"] for c in cycles]
+    print(f"[faults] realtime underrun: true knot RMS per cycle (mm) "
+          f"{[round(1e3 * r, 2) for r in rms]}; {len(ignored)} via-points left out")
     assert rms[-1] < rms[0] / 4, rms  # learning goes on after the re-entry
