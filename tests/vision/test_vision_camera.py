@@ -242,6 +242,34 @@ def test_supersampled_frame_keeps_the_published_intrinsics(client, k):
         assert coverage.sum() == pytest.approx(area, rel=3e-3)
 
 
+@pytest.mark.parametrize("passes", [1, 2])
+def test_a_grid_aligned_edge_is_resolved_to_one_over_passes_k_of_a_pixel(client, passes):
+    """A square whose edges run along the pixel grid, moved right in steps of 1/32 px:
+    its centroid follows in steps of 1 / (passes k) px -- the k x k samples of one pass
+    see such an edge move only every 1/k px (the in-plane angle of a nearly grid-aligned
+    marker is then quantised); the passes are offset along the pixel diagonal."""
+    intr = CameraIntrinsics(160, 120, 577.0, 571.0, 80.25, 60.75)  # small: 33 renders
+    k = 4
+    cam = RGBDCamera(client, intr, np.eye(4), supersample=k, supersample_region="frame",
+                     supersample_passes=passes)
+    body, _ = _square(client, 0.04)
+    z = 1.0
+    found = []
+    steps = np.arange(33) / 32.0  # px
+    for du in steps:
+        T = _pose([180, 0, 0], [du * z / intr.fx, 0.0, z])  # facing the camera, on the grid
+        _place(client, body, T)
+        rgb, _ = cam.render_clean()
+        found.append(_coverage_centroid(rgb)[1][0])
+    found = np.array(found) - found[0]
+    error = found - steps
+    levels = len(np.unique(np.round(found, 3)))
+    # the left and right edges (46.2 px apart) cross sample columns at different phases:
+    # each adds passes k steps per pixel
+    assert levels == 2 * passes * k + 1, (levels, np.round(found, 3))
+    assert np.max(np.abs(error)) < 0.5 / (passes * k) + 0.01, np.round(error, 3)
+
+
 def _black_square_coverage(rgb: np.ndarray) -> np.ndarray:
     grey = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY).astype(float)
     return np.clip((grey.max() - grey) / (grey.max() - grey.min()), 0.0, 1.0)

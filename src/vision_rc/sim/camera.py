@@ -62,6 +62,7 @@ __all__ = [
     "MARKER_USER_DATA_KEY",
     "RENDERER_PIXEL_OFFSET",
     "SUPERSAMPLE",
+    "SUPERSAMPLE_PASSES",
     "CameraIntrinsics",
     "CameraNoise",
     "FloatingMarkerScene",
@@ -87,6 +88,15 @@ _OPTICAL_T_GL = np.diag([1.0, -1.0, -1.0, 1.0])  # OpenGL camera: x right, y up,
 #: samples averaged per pixel). Measured with ``benchmarks/bench_tracker.py`` (grid
 #: alignment table): see benchmarks/RESULTS.md.
 SUPERSAMPLE = 4
+
+#: The fine render is made this many times, its samples shifted along the pixel diagonal
+#: by ``1 / (passes k)`` of a pixel from one pass to the next, symmetric about the pixel
+#: centre. One pass of k x k samples resolves an edge that runs along the pixel grid to
+#: only 1 / k of a pixel (its coverage takes k + 1 values): a marker whose edges are
+#: nearly grid-aligned -- where the learning puts it -- then has its in-plane angle
+#: quantised (about 0.08 deg of noise about the optical axis at the demo's view, 0.01 deg
+#: when it is 2.5 deg off the grid). Two passes halve that step.
+SUPERSAMPLE_PASSES = 2
 
 #: PyBullet user-data key a :class:`MarkerVisual` puts on its body: JSON with the half
 #: side (m) of the drawn quad, quiet zone included, of the black square inside it, and
@@ -233,7 +243,7 @@ class _Window:
     v0: int
     u1: int
     v1: int
-    projection: list[float]
+    projections: tuple[list[float], ...]  # one per pass
     marker_body: int = -1  # the marker in the camera's client; -1: the whole scene
 
 
@@ -297,7 +307,8 @@ class RGBDCamera:
                  pixel_offset: tuple[float, float] | None = None,
                  light_ambient: float = 0.75, light_diffuse: float = 0.25,
                  supersample: int = SUPERSAMPLE,
-                 supersample_region: str = "markers") -> None:
+                 supersample_region: str = "markers",
+                 supersample_passes: int = SUPERSAMPLE_PASSES) -> None:
         if any(abs(d) > 0 for d in intrinsics.distortion):
             raise ConfigError("the renderer is a pinhole camera: give intrinsics with zero "
                               f"distortion, got {intrinsics.distortion}")
@@ -321,8 +332,13 @@ class RGBDCamera:
         self.renderer = renderer
         self.pixel_offset = pixel_offset
         self.light_ambient, self.light_diffuse = light_ambient, light_diffuse
+        if not (isinstance(supersample_passes, int | np.integer)
+                and 1 <= supersample_passes <= 8):
+            raise ConfigError("supersample_passes must be a whole number 1..8, got "
+                              f"{supersample_passes!r}")
         self.supersample = int(supersample)
         self.supersample_region = supersample_region
+        self.supersample_passes = int(supersample_passes)
         self._detail_client = -1  # private DIRECT client with copies of the markers
         # marker body -> (its copy, half side of the quad, of the black square) in m
         self._detail_copies: dict[int, tuple[int, float, float]] = {}
@@ -362,11 +378,16 @@ class RGBDCamera:
         so the window's principal point is k (cx - u0 + 0.5) - 0.5 (same for v), and
         the k x k block of fine pixels under a frame pixel covers exactly its area.
         """
-        k, intr = self.supersample, self.intrinsics
-        projection = _gl_projection(k * intr.fx, k * intr.fy, k * (intr.cx - u0 + 0.5) - 0.5,
-                                    k * (intr.cy - v0 + 0.5) - 0.5, k * (u1 - u0),
-                                    k * (v1 - v0), self.near_m, self.far_m, self.pixel_offset)
-        return _Window(u0, v0, u1, v1, projection)
+        k, intr, passes = self.supersample, self.intrinsics, self.supersample_passes
+        projections = []
+        for i in range(passes):
+            # pass i samples at +(i + 0.5) / passes - 0.5 of a fine pixel, along the diagonal
+            shift = 0.5 - (i + 0.5) / passes
+            projections.append(_gl_projection(
+                k * intr.fx, k * intr.fy, k * (intr.cx - u0 + 0.5) - 0.5 + shift,
+                k * (intr.cy - v0 + 0.5) - 0.5 + shift, k * (u1 - u0), k * (v1 - v0),
+                self.near_m, self.far_m, self.pixel_offset))
+        return _Window(u0, v0, u1, v1, tuple(projections))
 
     def detail_windows(self) -> list[_Window]:
         """The windows this frame supersamples: the whole frame, or one per marker in view.
@@ -410,7 +431,7 @@ class RGBDCamera:
             for u0, v0, u1, v1 in chosen:
                 if u1 > u0 and v1 > v0:
                     win = self._window(u0, v0, u1, v1)
-                    windows.append(_Window(u0, v0, u1, v1, win.projection, body))
+                    windows.append(_Window(u0, v0, u1, v1, win.projections, body))
         return windows
 
     def _box(self, uv: NDArray[np.float64], margin_px: int) -> tuple[int, int, int, int]:
@@ -455,24 +476,34 @@ class RGBDCamera:
         ww, wh = win.u1 - win.u0, win.v1 - win.v0
         frame = (slice(win.v0, win.v1), slice(win.u0, win.u1))
         if win.marker_body < 0:  # the whole scene at k x
-            fine, _ = self._get_image(k * ww, k * wh, win.projection)
-            rgb[frame] = cv2.resize(fine[:, :, :3], (ww, wh), interpolation=cv2.INTER_AREA)
+            total = np.zeros((wh, ww, 3), dtype=np.float32)
+            for projection in win.projections:
+                fine, _ = self._get_image(k * ww, k * wh, projection)
+                total += cv2.resize(fine[:, :, :3].astype(np.float32), (ww, wh),
+                                    interpolation=cv2.INTER_AREA)
+            rgb[frame] = np.rint(total / len(win.projections)).astype(np.uint8)
             return
         copy = self._detail_copies[win.marker_body][0]
         pos, quat = pb.getBasePositionAndOrientation(win.marker_body,
                                                      physicsClientId=self.client_id)
         pb.resetBasePositionAndOrientation(copy, pos, quat,
                                            physicsClientId=self._detail_client)
-        fine, buf = self._get_image(k * ww, k * wh, win.projection, self._detail_client)
-        hit = buf < 1.0
-        coverage = cv2.resize(hit.astype(np.float32), (ww, wh), interpolation=cv2.INTER_AREA)
-        # the copy's depth at the frame pixel centres (the block mean of a plane)
-        fine_z = self._metric_depth(buf)
-        fine_z[~hit] = 0.0
-        copy_z = cv2.resize(fine_z, (ww, wh), interpolation=cv2.INTER_AREA)
-        replace = (coverage > 1.0 - 1e-6) & (np.abs(z[frame] - copy_z)
-                                              < _OCCLUSION_TOLERANCE_M)
-        mean = cv2.resize(fine[:, :, :3], (ww, wh), interpolation=cv2.INTER_AREA)
+        total = np.zeros((wh, ww, 3), dtype=np.float32)
+        replace = np.ones((wh, ww), dtype=bool)
+        for projection in win.projections:
+            fine, buf = self._get_image(k * ww, k * wh, projection, self._detail_client)
+            hit = buf < 1.0
+            coverage = cv2.resize(hit.astype(np.float32), (ww, wh),
+                                  interpolation=cv2.INTER_AREA)
+            # the copy's depth at the frame pixel centres (the block mean of a plane)
+            fine_z = self._metric_depth(buf)
+            fine_z[~hit] = 0.0
+            copy_z = cv2.resize(fine_z, (ww, wh), interpolation=cv2.INTER_AREA)
+            replace &= (coverage > 1.0 - 1e-6) & (np.abs(z[frame] - copy_z)
+                                                   < _OCCLUSION_TOLERANCE_M)
+            total += cv2.resize(fine[:, :, :3].astype(np.float32), (ww, wh),
+                                interpolation=cv2.INTER_AREA)
+        mean = np.rint(total / len(win.projections)).astype(np.uint8)
         rgb[frame][replace] = mean[replace]
 
     def _metric_depth(self, buf: NDArray[np.float32]) -> NDArray[np.float32]:
