@@ -73,26 +73,15 @@ def test_realtime_underrun_holds_position_and_faults(make_config) -> None:
         assert cell.faults and "underrun" in cell.faults[0]
         # it keeps holding the last setpoint; new setpoints start at the current sample
         assert cell.next_setpoint_sample == 21
-        cell.push_setpoints(21, np.tile(target, (10, 1)))
-        cell.run(31)
-        assert cell.sample == 31
-
-
-def test_after_an_underrun_only_a_chunk_from_the_held_setpoint_resumes(make_config) -> None:
-    config = make_config(mode="realtime")
-    with Cell(config, np.random.default_rng(0)) as cell:
-        target = cell.home + np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.002])
-        cell.push_setpoints(0, _ramp(cell.home, target, 20))
-        with pytest.raises(FaultError, match="underrun"):
-            cell.run(40)
         assert cell.holding and cell.buffer_end == 20
         assert np.array_equal(cell.held_setpoint, target)
-        # where the path would be by now: a small jump, within the velocity limit
+        # ... and at the held setpoint: not where the path would be by now (a small jump,
+        # within the velocity limit), only a re-entry from the hold
         ahead = target + np.array([0.0, 0.0, 0.0, 0.0, 0.0, 1e-4])
         with pytest.raises(SetpointError, match=r"holds its last setpoint.*'.*' at sample 21"):
             cell.push_setpoints(21, np.tile(ahead, (10, 1)))
         assert cell.holding
-        cell.push_setpoints(21, _ramp(target, ahead, 10))  # a re-entry from the hold
+        cell.push_setpoints(21, np.vstack([np.tile(target, (5, 1)), _ramp(target, ahead, 5)]))
         assert not cell.holding
         cell.run(31)
         assert cell.sample == 31
