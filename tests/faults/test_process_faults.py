@@ -275,7 +275,9 @@ def test_tracker_stopped_then_killed_learning_freezes_and_resumes(tmp_path, laun
     n = 12
     stopped_window = [s.knot for t, s in log[m.SIM_STATUS] if t_rc < t / 1e9 < t_cont]
     assert max(stopped_window) - min(stopped_window) >= n  # a whole cycle of motion
-    assert all(s.health == "ok" and not s.refused for _, s in log[m.SIM_STATUS])
+    bad = [(s.knot, s.health, dict(s.refused)) for _, s in log[m.SIM_STATUS]
+           if s.health != "ok" or s.refused]
+    assert not bad, bad[:5]
 
     import json
 

@@ -895,7 +895,7 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event, *,
             # sim drops what it already has and takes the rest from where it stopped)
             log.info("sim back: streaming resumes from knot %d (%d recent chunks resent "
                      "from knot %d)", knot, len(recent), recent[0][0] if recent else knot)
-            for _, payload in recent:
+            for _, payload, _ in recent:
                 pubs[msg.ROBOT_SETPOINTS].put(payload)
         sim_lost = gone
         return gone
@@ -921,12 +921,12 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event, *,
                 rc.learning_on, rc.used[done], rc.missing[done], rc.rejected[done],
                 dict(rc.refused), text).encode())
 
-    recent: deque[tuple[int, bytes]] = deque(maxlen=2 * rc.n + lookahead)
+    recent: deque[tuple[int, bytes, float]] = deque(maxlen=2 * rc.n + lookahead)
 
     def publish(start: int, q: FloatArray, path: bool = True) -> None:
         knot = start // rc.N
         payload = _chunk_message(rc, start, q, path)
-        recent.append((knot, payload))
+        recent.append((knot, payload, time.monotonic()))
         rc.remember(start, q)
         pubs[msg.ROBOT_SETPOINTS].put(payload)
         stamp = start * rc.Ts_ns
@@ -954,7 +954,12 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event, *,
                 continue
             sim_knot = max(sim_knot, state.knot)
             if state.message == msg.SIM_WAITING and state.buffer_end < rc.sent_end:
-                lost = [p for k, p in recent if (k + 1) * rc.N > state.buffer_end]
+                # only what went out over a second ago: not a chunk still on its way
+                now = time.monotonic()
+                lost = [p for k, p, sent in recent
+                        if (k + 1) * rc.N > state.buffer_end and now - sent > 1.0]
+                if not lost:
+                    continue
                 log.warning("the sim waits at sample %d for setpoints sent up to sample %d "
                             "(lost in transport): %d chunks resent", state.buffer_end,
                             rc.sent_end, len(lost))
