@@ -19,7 +19,7 @@ launch is told that the tracker is remote (``--remote tracker``).
    unreachable peer blocks, and zenoh loses some of the rc's setpoint chunks to the
    sim on the cell host; the sim's heartbeat ("waiting for setpoints") makes the rc
    resend them. The test measures the pause and holds it to the time the tracker is
-   gone.
+   gone or zenoh's 5 s close of the blocked link, whichever is longer, plus 1.5 s.
 
 Needs root (``ip netns add``); skips with the reason when it is refused.
 """
@@ -54,6 +54,10 @@ from test_process_faults import (
 from vision_rc import messages as m
 
 pytestmark = pytest.mark.faults
+
+#: zenoh's transport/link/tx/queue/congestion_control/block/wait_before_close default (s):
+#: a reliable put blocked this long towards a peer closes that peer's link
+ZENOH_WAIT_BEFORE_CLOSE_S = 5.0
 
 #: the addresses docs/multi-host.md and the peer file use for the two hosts
 DOC_CELL_HOST, DOC_TRACKER_HOST = "10.77.0.1", "10.77.0.2"
@@ -228,7 +232,9 @@ def test_a_tracker_on_another_host_converges_as_on_one_and_survives_a_cut_link(
     stall, since = max(gaps)
     report_latency("link cut: longest time without a new knot of the sim", stall)
     report_latency("link cut: ... it began after the cut", since - t_cut)
-    assert stall < (t_rc_back - t_cut) + DETECT_S
+    # a put blocked towards the unreachable peer returns when zenoh closes that link
+    # (its wait_before_close, 5 s by default) or when the tracker is back, whichever first
+    assert stall < max(t_rc_back - t_cut, ZENOH_WAIT_BEFORE_CLOSE_S) + DETECT_S
     after = [k for t, k in status if t > t_rc_back]
     assert max(after) - min(after) >= 12  # a whole cycle once the tracker is back
     assert any(not s.learning for t, s in log[m.RC_STATUS] if t_rc <= t / 1e9 <= t_rc_back)
