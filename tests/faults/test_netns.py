@@ -19,7 +19,8 @@ launch is told that the tracker is remote (``--remote tracker``).
    unreachable peer blocks, and zenoh loses some of the rc's setpoint chunks to the
    sim on the cell host; the sim's heartbeat ("waiting for setpoints") makes the rc
    resend them. The test measures the pause and holds it to the time the tracker is
-   gone or zenoh's 5 s close of the blocked link, whichever is longer, plus 1.5 s.
+   gone or zenoh's close of the blocked link (``wait_before_close``, 1 s in the peer file,
+   5 s by default), whichever is longer, plus 1.5 s.
 
 Needs root (``ip netns add``); skips with the reason when it is refused.
 """
@@ -55,9 +56,14 @@ from vision_rc import messages as m
 
 pytestmark = pytest.mark.faults
 
-#: zenoh's transport/link/tx/queue/congestion_control/block/wait_before_close default (s):
-#: a reliable put blocked this long towards a peer closes that peer's link
-ZENOH_WAIT_BEFORE_CLOSE_S = 5.0
+def _wait_before_close_s(path: Path) -> float:
+    """transport/link/tx/queue/congestion_control/block/wait_before_close of a zenoh file
+    (s): a reliable put blocked this long towards a peer closes that peer's link (zenoh's
+    default is 5 s; the peer file sets 1 s)."""
+    import zenoh
+
+    key = "transport/link/tx/queue/congestion_control/block/wait_before_close"
+    return float(json.loads(zenoh.Config.from_file(str(path)).get_json(key))) / 1e6
 
 #: the addresses docs/multi-host.md and the peer file use for the two hosts
 DOC_CELL_HOST, DOC_TRACKER_HOST = "10.77.0.1", "10.77.0.2"
@@ -233,8 +239,8 @@ def test_a_tracker_on_another_host_converges_as_on_one_and_survives_a_cut_link(
     report_latency("link cut: longest time without a new knot of the sim", stall)
     report_latency("link cut: ... it began after the cut", since - t_cut)
     # a put blocked towards the unreachable peer returns when zenoh closes that link
-    # (its wait_before_close, 5 s by default) or when the tracker is back, whichever first
-    assert stall < max(t_rc_back - t_cut, ZENOH_WAIT_BEFORE_CLOSE_S) + DETECT_S
+    # (wait_before_close) or when the tracker is back, whichever first
+    assert stall < max(t_rc_back - t_cut, _wait_before_close_s(zconf)) + DETECT_S
     after = [k for t, k in status if t > t_rc_back]
     assert max(after) - min(after) >= 12  # a whole cycle once the tracker is back
     assert any(not s.learning for t, s in log[m.RC_STATUS] if t_rc <= t / 1e9 <= t_rc_back)
