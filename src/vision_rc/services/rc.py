@@ -67,7 +67,7 @@ import time
 from collections import Counter, defaultdict, deque
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -94,6 +94,15 @@ LEAD_IN_SPEED = 0.8
 MAX_INTERPOLATION = 8
 #: the end of a window of samples measured off the path that is still open
 _OPEN = 2**62
+
+
+class SentChunk(NamedTuple):
+    """A setpoint chunk the rc handed to the sim."""
+
+    start: int  #: its first sample
+    q: FloatArray  #: (k, nq) rad
+    payload: bytes  #: as it went on the wire
+    sent: float  #: time.monotonic() when it went out
 
 
 class SetpointLimits:
@@ -314,7 +323,8 @@ class WorkspaceRC:
         self.cycle_errors: defaultdict[int, list[float]] = defaultdict(list)
         self.report: dict[str, list[Any]] = {"used": [], "held": [], "ignored": [],
                                              "filled": [], "events": []}
-        self.history: deque[tuple[int, FloatArray]] = deque(maxlen=2 * self.n + 8)
+        #: chunks handed out: (start sample, setpoints, wire bytes, monotonic time sent)
+        self.history: deque[SentChunk] = deque(maxlen=2 * self.n + 8)
         self.sent_end = 0  # the first sample after every chunk handed out
         self.untrusted: list[tuple[int, int]] = []  # [from, to) samples off the path
         self.reentry_from = 0  # where the last re-entry starts moving (sample)
@@ -705,15 +715,15 @@ class WorkspaceRC:
 
     # ------------------------------------------------------------------- re-entry
 
-    def remember(self, start_sample: int, q: FloatArray) -> None:
-        """Keep a chunk handed to the sim (to know what it holds after an underrun)."""
-        self.history.append((start_sample, q))
+    def remember(self, start_sample: int, q: FloatArray, payload: bytes) -> None:
+        """Keep a chunk handed to the sim: what it holds after an underrun, what to resend."""
+        self.history.append(SentChunk(start_sample, q, payload, time.monotonic()))
         self.sent_end = max(self.sent_end, start_sample + len(q))
 
     def _setpoint_at(self, sample: int) -> FloatArray | None:
-        for start, q in reversed(self.history):
-            if start <= sample < start + len(q):
-                return np.asarray(q[sample - start], dtype=np.float64)
+        for c in reversed(self.history):
+            if c.start <= sample < c.start + len(c.q):
+                return np.asarray(c.q[sample - c.start], dtype=np.float64)
         return None
 
     def reenter(self, status: msg.SimStatus, move_from: int
@@ -893,10 +903,12 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event, *,
         elif sim_lost and not gone:
             # chunks put while it was going away may be lost: resend the recent ones (the
             # sim drops what it already has and takes the rest from where it stopped)
+            recent = rc.history
             log.info("sim back: streaming resumes from knot %d (%d recent chunks resent "
-                     "from knot %d)", knot, len(recent), recent[0][0] if recent else knot)
-            for _, payload, _ in recent:
-                pubs[msg.ROBOT_SETPOINTS].put(payload)
+                     "from knot %d)", knot, len(recent),
+                     recent[0].start // rc.N if recent else knot)
+            for c in recent:
+                pubs[msg.ROBOT_SETPOINTS].put(c.payload)
         sim_lost = gone
         return gone
 
@@ -921,13 +933,11 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event, *,
                 rc.learning_on, rc.used[done], rc.missing[done], rc.rejected[done],
                 dict(rc.refused), text).encode())
 
-    recent: deque[tuple[int, bytes, float]] = deque(maxlen=2 * rc.n + lookahead)
 
     def publish(start: int, q: FloatArray, path: bool = True) -> None:
         knot = start // rc.N
         payload = _chunk_message(rc, start, q, path)
-        recent.append((knot, payload, time.monotonic()))
-        rc.remember(start, q)
+        rc.remember(start, q, payload)
         pubs[msg.ROBOT_SETPOINTS].put(payload)
         stamp = start * rc.Ts_ns
         pubs[msg.RC_DESIRED_POSE].put(msg.PoseStamped(stamp, "base", rc.last_desired).encode())
@@ -956,8 +966,8 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event, *,
             if state.message == msg.SIM_WAITING and state.buffer_end < rc.sent_end:
                 # only what went out over a second ago: not a chunk still on its way
                 now = time.monotonic()
-                lost = [p for k, p, sent in recent
-                        if (k + 1) * rc.N > state.buffer_end and now - sent > 1.0]
+                lost = [c.payload for c in rc.history
+                        if c.start + len(c.q) > state.buffer_end and now - c.sent > 1.0]
                 if not lost:
                     continue
                 log.warning("the sim waits at sample %d for setpoints sent up to sample %d "
