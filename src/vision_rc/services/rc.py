@@ -327,7 +327,8 @@ class WorkspaceRC:
         self.history: deque[SentChunk] = deque(maxlen=2 * self.n + 8)
         self.sent_end = 0  # the first sample after every chunk handed out
         self.untrusted: list[tuple[int, int]] = []  # [from, to) samples off the path
-        self.reentry_from = 0  # where the last re-entry starts moving (sample)
+        #: where the re-entry sent last starts moving (sample); None: none pending
+        self.reentry_from: int | None = None
         self.learning_enabled = safety.learning  # False: apply control points as they are
         self.learned_from: str | None = None
         if safety.learned is not None:
@@ -743,6 +744,7 @@ class WorkspaceRC:
         faults and the robot keeps holding.
         """
         N = self.N
+        self.reentry_from = None
         hold_from = status.buffer_end
         q_hold = self._setpoint_at(hold_from - 1)
         if q_hold is None:
@@ -789,9 +791,12 @@ class WorkspaceRC:
 
     def hold_ended(self, sample: int) -> None:
         """The sim follows setpoints again at ``sample`` without a re-entry of this rc (it
-        took a chunk that started at its held setpoint): trusted again a knot later."""
+        took a chunk that started at its held setpoint): trusted again a knot later. Past
+        the start of a re-entry's motion, that re-entry is done."""
         self.untrusted = [(lo, hi if hi != _OPEN else sample + self.N)
                           for lo, hi in self.untrusted]
+        if self.reentry_from is not None and sample >= self.reentry_from:
+            self.reentry_from = None
 
     def _untrusted(self, cycle: int, via_index: int) -> bool:
         sample = self.schedule.via_sample(cycle, via_index)
@@ -947,7 +952,6 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event, *,
     for knot, q in rc.start():
         publish(knot * rc.N, q)
     sim_state: msg.SimStatus | None = None
-    reentry_from: int | None = None  # the sample a re-entry sent starts moving at
     log.info("rc streaming: n = %d, N = %d, degree %d, kp = %g I6, %s", rc.n, rc.N,
              rc.degree, rc.kp, cfg.mode)
     def poll_sim(timeout: float = 0.0) -> None:
@@ -1002,7 +1006,7 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event, *,
             read_sim_status()
             if (sim_state is not None and sim_state.health == "underrun"
                     and rc.fault is None
-                    and (reentry_from is None or sim_state.sample >= reentry_from)):
+                    and (rc.reentry_from is None or sim_state.sample >= rc.reentry_from)):
                 # the robot holds and the path has run on: no path chunk can continue the
                 # stream. Once the sim's clock has passed all that was sent (nothing in
                 # flight can land after the re-entry), bring it back to the path.
@@ -1013,15 +1017,11 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event, *,
                         publish(start, q, path=i > 0)
                     if rc.j // rc.n != cycle_before:
                         publish_cycle_start()
-                    reentry_from = rc.reentry_from if chunks else None
                     sim_state = None
                 payload = errors.recv(timeout=0.005)
                 if payload is not None:
                     rc.take(payload)
                 continue
-            if (reentry_from is not None and sim_state is not None
-                    and sim_state.health == "ok" and sim_state.sample >= reentry_from):
-                reentry_from = None  # back on the path
             if rc.schedule.first_cyclic_knot + rc.j > sim_knot + lookahead:
                 payload = errors.recv(timeout=0.005)
                 if payload is not None:
