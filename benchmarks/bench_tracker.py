@@ -111,31 +111,40 @@ def refinement_table(scene: FloatingMarkerScene, intr: CameraIntrinsics, spec: M
 def accuracy_table(scene: FloatingMarkerScene, spec: MarkerSpec, n: int,
                    rng: np.random.Generator, keep: list) -> None:
     fused_tracker = Tracker(TrackerConfig(marker=spec))
+    # the fusion before the edge fit's covariance (2026-12-17): every corner at a fixed
+    # 0.1 px, depth pixels within 1.1x the square; the same frames, for comparison
+    fixed_tracker = Tracker(TrackerConfig(marker=spec, edge_covariance=False, depth_shrink=1.1))
     rgb_tracker = Tracker(TrackerConfig(marker=spec, use_depth=False))
     print(f"\n### Accuracy by distance and tilt ({n} poses per cell, random in-plane rotation "
           "and position in the central 60 % of the view, Xtion noise)\n")
     print("Camera frame. *PnP*: IPPE-square on the refined corners (flip chosen with depth). "
           "*Plane*: the depth image alone (normal angle; distance of the true marker centre "
-          "from the fitted plane). *Fused*: the tracker's output. *RGB-only*: the tracker "
-          "with depth off (it refuses what it cannot disambiguate).\n")
+          "from the fitted plane). *Fused*: the tracker's output. *Fixed 0.1 px*: the "
+          "fusion with every corner at 0.1 px and depth within 1.1x the square, as before "
+          "2026-12-17 (same frames). *RGB-only*: the tracker with depth off (it refuses "
+          "what it cannot disambiguate).\n")
     print("| z (m) | tilt (deg) | PnP pos RMS (mm) | PnP range RMS (mm) | PnP rot RMS (deg) | "
           "plane normal RMS (deg) | plane dist RMS (mm) | **fused pos RMS (mm)** | "
-          "fused range RMS (mm) | **fused rot RMS (deg)** | fused refused | RGB-only accepted "
-          "| RGB-only pos / rot RMS |")
-    print("|" + "---|" * 13)
-    all_fused = []
+          "fused range RMS (mm) | **fused rot RMS (deg)** | fixed 0.1 px pos / rot RMS | "
+          "fused refused | RGB-only accepted | RGB-only pos / rot RMS |")
+    print("|" + "---|" * 14)
+    all_fused, all_fixed = [], []
     stamp = 0
     for z in (1.0, 1.25, 1.5):
         for tilt in (0.0, 15.0, 30.0, 45.0):
-            pnp, fused, normal_err, dist_err, rgb_only = [], [], [], [], []
+            pnp, fused, fixed, normal_err, dist_err, rgb_only = [], [], [], [], [], []
             refused = 0
             for _ in range(n):
                 T = scene.random_pose(rng, z, tilt)
                 stamp += 10**9
                 frame = scene.render(T, stamp_ns=stamp)
                 fused_tracker.reset()
+                fixed_tracker.reset()
                 rgb_tracker.reset()
                 res = fused_tracker.process(frame)
+                old = fixed_tracker.process(frame)
+                if old.accepted:
+                    fixed.append(errors(T, old.camera_T_marker))
                 rgb = rgb_tracker.process(frame)
                 if len(keep) < 60:
                     keep.append(frame)
@@ -152,11 +161,14 @@ def accuracy_table(scene: FloatingMarkerScene, spec: MarkerSpec, n: int,
                                                                    -1, 1))))
                     dist_err.append(plane.normal @ T[:3, 3] - plane.offset_m)
             all_fused += fused
+            all_fixed += fixed
             P, F, R = np.array(pnp), np.array(fused), np.array(rgb_only).reshape(-1, 3)
+            X = np.array(fixed).reshape(-1, 3)
             print(f"| {z:.2f} | {tilt:.0f} | {rms(P[:, 0]) * 1e3:.2f} | {rms(P[:, 2]) * 1e3:.2f} | "
                   f"{rms(P[:, 1]):.3f} | {rms(normal_err):.3f} | {rms(dist_err) * 1e3:.2f} | "
                   f"**{rms(F[:, 0]) * 1e3:.2f}** | {rms(F[:, 2]) * 1e3:.2f} | "
-                  f"**{rms(F[:, 1]):.3f}** | {refused} | {len(R)}/{n} | "
+                  f"**{rms(F[:, 1]):.3f}** | {rms(X[:, 0]) * 1e3:.2f} / {rms(X[:, 1]):.3f} | "
+                  f"{refused} | {len(R)}/{n} | "
                   + (f"{rms(R[:, 0]) * 1e3:.2f} / {rms(R[:, 1]):.2f}" if len(R) else "-")
                   + " |")
     A = np.array(all_fused)
@@ -164,6 +176,10 @@ def accuracy_table(scene: FloatingMarkerScene, spec: MarkerSpec, n: int,
           f"RMS {rms(A[:, 1]):.3f} deg, worst {A[:, 0].max() * 1e3:.2f} mm / "
           f"{A[:, 1].max():.2f} deg over {len(A)} accepted frames; refusals "
           f"{dict(fused_tracker.counters)}")
+    X = np.array(all_fixed)
+    print(f"Fixed 0.1 px (previous fusion), same frames: position RMS {rms(X[:, 0]) * 1e3:.3f} "
+          f"mm, orientation RMS {rms(X[:, 1]):.3f} deg, worst {X[:, 0].max() * 1e3:.2f} mm / "
+          f"{X[:, 1].max():.2f} deg over {len(X)} accepted frames")
 
 
 def flip_table(scene: FloatingMarkerScene, spec: MarkerSpec, n: int,

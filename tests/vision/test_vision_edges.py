@@ -8,7 +8,7 @@ from scipy.spatial.transform import Rotation
 
 from vision_rc.sim.camera import CameraIntrinsics, CameraNoise, FloatingMarkerScene
 from vision_rc.vision import DetectorConfig, MarkerDetector, aruco_dictionary, to_gray
-from vision_rc.vision.detect import refine_edges
+from vision_rc.vision.detect import fit_edges, refine_edges
 from vision_rc.vision.markers import marker_object_points
 
 
@@ -72,3 +72,75 @@ def test_edge_step_on_a_drawn_square_moves_to_the_edges():
     start = truth + np.array([[0.4, -0.4], [-0.4, 0.4], [0.4, 0.4], [-0.4, -0.4]])
     found = refine_edges(gray, start)
     assert np.max(np.abs(found - truth)) < 0.05, found - truth
+
+
+def _drawn_quad(corners: np.ndarray, rng: np.random.Generator, noise_grey: float,
+                size: int = 120, k: int = 8) -> np.ndarray:
+    """A dark quad drawn by area (k x k supersampled, box filtered) on a light ground,
+    plus Gaussian grey noise; pixel centres at integers."""
+    # fine pixel centres in frame pixels; inside = on the inner side of all four edges
+    # (the corners go clockwise on screen, image y down)
+    c = (np.arange(size * k) + 0.5) / k - 0.5
+    x, y = np.meshgrid(c, c)
+    inside = np.ones(x.shape, dtype=bool)
+    for p0, p1 in zip(corners, np.roll(corners, -1, axis=0), strict=True):
+        inside &= (p1[0] - p0[0]) * (y - p0[1]) - (p1[1] - p0[1]) * (x - p0[0]) >= 0
+    big = np.where(inside, 30.0, 220.0)
+    gray = big.reshape(size, k, size, k).mean(axis=(1, 3))
+    gray = gray + rng.normal(0.0, noise_grey, gray.shape)
+    return np.clip(np.rint(gray), 0, 255).astype(np.uint8)
+
+
+def _random_quad(rng: np.random.Generator) -> np.ndarray:
+    """A 60 px square, turned 10-35 deg (off the pixel grid) and slightly sheared."""
+    angle = np.radians(rng.uniform(10.0, 35.0))
+    R = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+    square = np.array([[-30.0, -30.0], [30.0, -30.0], [30.0, 30.0], [-30.0, 30.0]])
+    square += rng.uniform(-2.0, 2.0, square.shape)
+    return square @ R.T + 60.0 + rng.uniform(-0.5, 0.5, 2)
+
+
+def test_edge_fit_covariance_predicts_the_corner_scatter():
+    """On drawn quads with known image noise the corners' whitened errors have unit
+    variance (the covariance is neither over- nor under-confident), and the predicted
+    sigma follows the noise."""
+    rng = np.random.default_rng(7)
+    sigma = {}
+    for noise in (4.0, 12.0):
+        whitened, predicted = [], []
+        for _ in range(80):
+            truth = _random_quad(rng)
+            gray = _drawn_quad(truth, rng, noise)
+            fit = fit_edges(gray, truth + rng.uniform(-0.3, 0.3, truth.shape))
+            assert fit is not None
+            L = np.linalg.cholesky(fit.covariance)
+            whitened.append(np.linalg.solve(L, (fit.corners - truth).ravel()))
+            predicted.append(np.sqrt(np.diag(fit.covariance)).mean())
+        z = np.concatenate(whitened)
+        assert 0.75 < z.std() < 1.35, (noise, z.std())
+        sigma[noise] = float(np.mean(predicted))
+    assert 2.2 < sigma[12.0] / sigma[4.0] < 3.8, sigma
+
+
+def test_edge_fit_outward_is_how_the_corners_move_when_the_square_grows():
+    rng = np.random.default_rng(3)
+    truth = _random_quad(rng)
+    centre = truth.mean(axis=0)
+    # a square 0.5 px larger on every side: the corners move along their diagonals
+    fit = fit_edges(_drawn_quad(truth, rng, 0.0), truth)
+    assert fit is not None
+    lines = [(truth[k], truth[(k + 1) % 4]) for k in range(4)]
+    grown = []
+    for k in range(4):
+        (a0, a1), (b0, b1) = lines[k - 1], lines[k]
+        shifted = []
+        for p0, p1 in ((a0, a1), (b0, b1)):
+            d = (p1 - p0) / np.linalg.norm(p1 - p0)
+            n = np.array([-d[1], d[0]])
+            n = n if (p0 - centre) @ n > 0 else -n
+            shifted.append((p0 + 0.5 * n, d))
+        (pa, da), (pb, db) = shifted
+        s = np.linalg.solve(np.column_stack([da, -db]), pb - pa)
+        grown.append(pa + s[0] * da)
+    np.testing.assert_allclose(0.5 * fit.outward, (np.array(grown) - truth).ravel(),
+                               atol=0.02)

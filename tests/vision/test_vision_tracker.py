@@ -10,6 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
+from vision_rc.errors import ShapeError
 from vision_rc.sim.camera import CameraIntrinsics, CameraNoise, FloatingMarkerScene
 from vision_rc.transforms import invert, pose_error, transform_from_pose_vector
 from vision_rc.vision import (
@@ -23,6 +24,7 @@ from vision_rc.vision import (
     marker_pose_candidates,
     resolve_flip,
 )
+from vision_rc.vision.depth import PlaneFit, fuse_pose
 
 CALIB = Path(__file__).resolve().parents[2] / "calib"
 SPEC = MarkerSpec.from_yaml(CALIB / "marker.yaml")
@@ -263,3 +265,64 @@ def test_config_from_a_calib_directory(tmp_path):
     np.testing.assert_allclose(cfg.base_T_camera[:3, 3], [2.0, 0.0, 1.0])
     np.testing.assert_allclose(invert(cfg.base_T_camera) @ cfg.base_T_camera, np.eye(4),
                                atol=1e-12)
+
+
+def test_edge_fit_weighting_takes_the_tilt_from_the_corners_and_the_range_from_depth(scene):
+    """Above ~15 deg of tilt the corners know the orientation better than the depth
+    plane: weighing them by their edge fit (plus the common edge bias) beats a fixed
+    0.1 px per corner there, and the range stays the depth's (the renderer's corners are
+    biased outwards by ~0.006 px, which PnP reads as ~0.2 mm of range)."""
+    rng = np.random.default_rng(4)
+    edge_fit = Tracker(TrackerConfig(marker=SPEC))
+    fixed = Tracker(TrackerConfig(marker=SPEC, edge_covariance=False))
+    rot = {True: [], False: []}
+    rng_err = {True: [], False: [], "pnp": []}
+    for k in range(24):
+        truth = scene.random_pose(rng, rng.uniform(1.0, 1.5), [30, 45][k % 2])
+        frame = scene.render(truth, stamp_ns=k * 10**9)
+        for key, tracker in ((True, edge_fit), (False, fixed)):
+            result = tracker.process(frame)
+            assert result.accepted, result.reason
+            rot[key].append(_errors(truth, result.camera_T_marker)[1])
+            rng_err[key].append(result.camera_T_marker[2, 3] - truth[2, 3])
+        rng_err["pnp"].append(result.pnp_camera_T_marker[2, 3] - truth[2, 3])
+    rms = {k: float(np.sqrt(np.mean(np.square(v)))) for k, v in rot.items()}
+    ranges = {k: float(np.sqrt(np.mean(np.square(v)))) for k, v in rng_err.items()}
+    assert rms[True] < 0.75 * rms[False], rms
+    assert ranges[True] < 0.5 * ranges["pnp"], ranges
+    assert ranges[True] < 1.5 * ranges[False] + 2e-5, ranges
+
+
+def test_fuse_pose_with_a_corner_covariance(intrinsics):
+    """An isotropic covariance is the same as ``corner_sigma_px``; an edge bias along
+    ``outward`` keeps biased corners from moving the range off an exact depth plane;
+    a broken covariance is refused with what is wrong."""
+    truth = transform_from_pose_vector([0.02, -0.05, 1.2, 0.5, 0.1, 0.05])
+    truth[:3, :3] = truth[:3, :3] @ cv2.Rodrigues(np.array([np.pi, 0.0, 0.0]))[0]
+    obj = marker_object_points(SIDE)
+    corners = intrinsics.project((truth[:3, :3] @ obj.T).T + truth[:3, 3])
+    centre = corners.mean(axis=0)
+    outward = ((corners - centre) / np.linalg.norm(corners - centre, axis=1)[:, None]
+               * np.sqrt(2.0)).ravel()  # about: each side 1 px out moves a corner sqrt 2
+    biased = corners + 0.05 * outward.reshape(4, 2)
+    n, t = truth[:3, 2], truth[:3, 3]
+    m = n / (n @ t)
+    plane = PlaneFit(n, float(n @ t), m, np.eye(3) / 1e-5**2, np.eye(3)[:2],
+                     np.full(2, 1e-3), 1e-5, 1e-4, 500, 1.0)
+    start = truth.copy()
+    start[:3, 3] += [0.001, -0.001, 0.003]
+    iso = fuse_pose(start, biased, SIDE, intrinsics, plane, corner_sigma_px=0.02, iterations=5)
+    same = fuse_pose(start, biased, SIDE, intrinsics, plane,
+                     corner_covariance=0.02**2 * np.eye(8), iterations=5)
+    np.testing.assert_allclose(iso.camera_T_marker, same.camera_T_marker, atol=1e-12)
+    with_bias = fuse_pose(start, biased, SIDE, intrinsics, plane, iterations=5,
+                          corner_covariance=0.02**2 * np.eye(8)
+                          + 0.05**2 * np.outer(outward, outward))
+    err_iso = abs(pose_error(truth, same.camera_T_marker)[2])
+    err_bias = abs(pose_error(truth, with_bias.camera_T_marker)[2])
+    assert err_bias < 0.3 * err_iso, (err_bias, err_iso)
+    for bad in (np.eye(7), np.full((8, 8), np.nan), -np.eye(8)):
+        with pytest.raises(ShapeError, match="corner_covariance"):
+            fuse_pose(start, biased, SIDE, intrinsics, plane, corner_covariance=bad)
+    with pytest.raises(ShapeError, match="corner_sigma_px"):
+        fuse_pose(start, biased, SIDE, intrinsics, plane)

@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from vision_rc.errors import ShapeError
 from vision_rc.vision.intrinsics import CameraIntrinsics
 from vision_rc.vision.markers import marker_object_points
 
@@ -186,20 +187,38 @@ def _project(camera_T_marker: NDArray[np.float64], obj: NDArray[np.float64],
 
 def fuse_pose(camera_T_marker: NDArray[np.float64], corners: NDArray[np.float64],
               side_m: float, intrinsics: CameraIntrinsics, plane: PlaneFit | None, *,
-              corner_sigma_px: float, iterations: int = 1) -> FusedPose:
+              corner_sigma_px: float | None = None,
+              corner_covariance: NDArray[np.float64] | None = None,
+              iterations: int = 1) -> FusedPose:
     """Weighted least squares over corner reprojection and (if given) the depth plane.
 
-    With ``plane=None`` it refines the PnP pose on the corners alone and returns its
-    covariance (what the image alone knows).
+    The corners are weighed by ``corner_covariance`` ((8, 8) px^2, corners flattened
+    ``[x0, y0, x1, ...]``, e.g. the detector's edge fit) or, without one, as independent
+    with ``corner_sigma_px``. With ``plane=None`` it refines the PnP pose on the corners
+    alone and returns its covariance (what the image alone knows).
     """
+    if corner_covariance is not None:
+        cov = np.asarray(corner_covariance, dtype=float)
+        if cov.shape != (8, 8) or not np.all(np.isfinite(cov)):
+            raise ShapeError(f"corner_covariance must be a finite (8, 8) matrix (px^2), got "
+                             f"shape {cov.shape}")
+        try:
+            whiten = np.linalg.inv(np.linalg.cholesky(cov))  # W cov W^T = I
+        except np.linalg.LinAlgError:
+            raise ShapeError("corner_covariance must be symmetric positive definite") from None
+    elif corner_sigma_px is not None and np.isfinite(corner_sigma_px) and corner_sigma_px > 0:
+        whiten = np.eye(8) / corner_sigma_px
+    else:
+        raise ShapeError(f"fuse_pose needs corner_covariance or corner_sigma_px > 0 (px), "
+                         f"got corner_sigma_px={corner_sigma_px}")
     obj = marker_object_points(side_m)
     T = camera_T_marker.copy()
     meas = np.asarray(corners, dtype=float).reshape(4, 2)
     info = np.eye(6)
     for _ in range(iterations):
         uv, J = _project(T, obj, intrinsics)
-        rows = [J / corner_sigma_px]
-        res = [(uv - meas).ravel() / corner_sigma_px]
+        rows = [whiten @ J]
+        res = [whiten @ (uv - meas).ravel()]
         if plane is not None:
             # predicted plane of the marker, m = n / (n . t), against the measured one,
             # whitened by the fit's information matrix (normal and offset together)

@@ -37,8 +37,8 @@ from numpy.typing import NDArray
 
 from vision_rc.errors import ConfigError, ShapeError
 
-__all__ = ["REFINEMENTS", "Detection", "DetectorConfig", "MarkerDetector", "refine_edges",
-           "to_gray"]
+__all__ = ["REFINEMENTS", "Detection", "DetectorConfig", "EdgeFit", "MarkerDetector",
+           "fit_edges", "refine_edges", "to_gray"]
 
 #: refinement name -> OpenCV constant
 REFINEMENTS: dict[str, int] = {
@@ -93,15 +93,40 @@ class DetectorConfig:
 
 
 @dataclass(frozen=True)
+class EdgeFit:
+    """Corners from four fitted edge lines, and what the fit says of their noise.
+
+    ``corners`` (4, 2) in detectMarkers order; ``covariance`` (8, 8) of the corners
+    flattened as ``[x0, y0, x1, y1, ...]`` (px^2), propagated from each line's fit:
+    the scatter of that side's edge points about its line gives the line's offset and
+    angle uncertainty, and each corner is where two lines meet (corners that share a
+    line are correlated). It is the random part only: a bias common to every edge
+    point of a side (blur, the renderer's or the lens's) leaves no scatter.
+    ``outward`` (8,) is how the corners move when every side moves 1 px outwards (an
+    edge bias common to the four sides shows up along it: a larger or smaller square,
+    which PnP reads as range). ``residual_px`` is the RMS distance of the edge points
+    from their lines.
+    """
+
+    corners: NDArray[np.float64]
+    covariance: NDArray[np.float64]
+    outward: NDArray[np.float64]
+    residual_px: float
+
+
+@dataclass(frozen=True)
 class Detection:
     """One decoded marker: id and (4, 2) corners in detectMarkers order (TL, TR, BR, BL).
 
-    ``refined`` says whether the configured corner refinement ran on these corners.
+    ``refined`` says whether the configured corner refinement ran on these corners;
+    ``edges`` is the edge step's fit (:class:`EdgeFit`: the corners' covariance), None
+    where the edge step did not run.
     """
 
     marker_id: int
     corners: NDArray[np.float64]
     refined: bool = False
+    edges: EdgeFit | None = None
 
     @property
     def side_px(self) -> float:
@@ -187,46 +212,82 @@ class MarkerDetector:
                        - self._apriltag_shift)
                 # the same marker: same id and the same place (a crop may hold others)
                 if int(i) == coarse.marker_id and np.linalg.norm(pts.mean(0) - centre) < 4.0:
-                    if self.config.edge_refinement and self.config.refinement == "APRILTAG":
-                        pts = self._refine_edges(gray, pts)
+                    fit = (self._fit_edges(gray, pts) if self.config.edge_refinement
+                           and self.config.refinement == "APRILTAG" else None)
+                    if fit is not None:
+                        return Detection(coarse.marker_id, fit.corners, True, fit)
                     return Detection(coarse.marker_id, pts, refined=True)
         return coarse  # the crop lost it: coarse corners, refined=False says so
 
-    def _refine_edges(self, gray: NDArray[np.uint8],
-                      corners: NDArray[np.float64]) -> NDArray[np.float64]:
-        """:func:`refine_edges` with profiles that stay within the marker's black border
+    def _fit_edges(self, gray: NDArray[np.uint8],
+                   corners: NDArray[np.float64]) -> EdgeFit | None:
+        """:func:`fit_edges` with profiles that stay within the marker's black border
         and the one-cell quiet zone (0.45 cell each way, at most 2.5 px); markers under
-        about 2.2 px per cell keep their corners."""
+        about 2.2 px per cell keep their corners (None)."""
         side_px = float(np.min(np.linalg.norm(corners - np.roll(corners, -1, 0), axis=1)))
         half_width = min(2.5, 0.45 * side_px / (self.dictionary.markerSize + 2))
         if half_width < 1.0:
-            return corners
-        return refine_edges(gray, corners, half_width_px=half_width)
+            return None
+        return fit_edges(gray, corners, half_width_px=half_width)
 
 
 def refine_edges(gray: NDArray[np.uint8], corners: NDArray[np.float64], *,
                  half_width_px: float = 2.5, step_px: float = 0.25,
                  end_fraction: float = 0.15) -> NDArray[np.float64]:
-    """Corners of a dark quad moved onto the sub-pixel edges of ``gray``.
+    """Corners of a dark quad moved onto the sub-pixel edges of ``gray``
+    (:func:`fit_edges` without the covariance; the input corners if it cannot fit)."""
+    fit = fit_edges(gray, corners, half_width_px=half_width_px, step_px=step_px,
+                    end_fraction=end_fraction)
+    return np.asarray(corners, dtype=np.float64).reshape(4, 2) if fit is None else fit.corners
+
+
+def fit_edges(gray: NDArray[np.uint8], corners: NDArray[np.float64], *,
+              half_width_px: float = 2.5, step_px: float = 0.25,
+              end_fraction: float = 0.15, passes: int = 2) -> EdgeFit | None:
+    """Corners of a dark quad moved onto the sub-pixel edges of ``gray``, with their
+    covariance (:class:`EdgeFit`).
 
     Along each side (its middle ``1 - 2 * end_fraction``, one profile per pixel of
     length) the grey level is sampled across the side, ``half_width_px`` each way in
     ``step_px`` steps; each profile's edge is the centroid of its gradient magnitude.
     ``cv2.fitLine`` fits a line to each side's edge points and adjacent lines meet at the
-    new corners. A side that gives too few points, or corners that would move more than
-    ``half_width_px``, leave the input corners unchanged.
+    new corners. The image noise adds a floor to the gradient over the whole profile,
+    which pulls each centroid towards the profile's middle, i.e. the side's starting
+    line: a bias common to the side that its scatter does not show. Each further pass
+    (``passes``) centres the profiles on the lines of the one before, where that pull
+    vanishes. A side that gives too few points, or corners that would move more than
+    ``half_width_px``, give None (keep the input corners).
     """
+    if passes < 1:
+        raise ConfigError(f"fit_edges needs passes >= 1, got {passes}")
     c = np.asarray(corners, dtype=np.float64).reshape(4, 2)
     h, w = gray.shape[:2]
-    # work on the quad's neighbourhood only (float32 for the bilinear samples)
-    reach = half_width_px + 2.0
+    # work on the quad's neighbourhood only (float32 for the bilinear samples); later
+    # passes start up to half_width_px away from the input corners
+    reach = 2.0 * half_width_px + 2.0
     x0, y0 = (max(int(v), 0) for v in np.floor(c.min(axis=0) - reach))
     x1 = min(int(np.ceil(c[:, 0].max() + reach)) + 1, w)
     y1 = min(int(np.ceil(c[:, 1].max() + reach)) + 1, h)
     if x1 - x0 < 4 or y1 - y0 < 4:
-        return c
+        return None
     g = np.asarray(gray[y0:y1, x0:x1], dtype=np.float32)
-    local = c - np.array([x0, y0], dtype=np.float64)
+    origin = np.array([x0, y0], dtype=np.float64)
+    local = c - origin
+    fit = None
+    for _ in range(passes):
+        fit = _fit_edges_once(g, local, half_width_px, step_px, end_fraction)
+        if fit is None or np.max(np.linalg.norm(fit.corners - (c - origin), axis=1)) > \
+                half_width_px:
+            return None
+        local = fit.corners
+    assert fit is not None
+    return EdgeFit(fit.corners + origin, fit.covariance, fit.outward, fit.residual_px)
+
+
+def _fit_edges_once(g: NDArray[np.float32], local: NDArray[np.float64], half_width_px: float,
+                    step_px: float, end_fraction: float) -> EdgeFit | None:
+    """One pass of :func:`fit_edges` on the crop ``g`` (corners in its pixels)."""
+    c = local
     offsets = np.arange(-half_width_px, half_width_px + 1e-9, step_px)
     mid = 0.5 * (offsets[1:] + offsets[:-1])
     sides = []
@@ -235,7 +296,7 @@ def refine_edges(gray: NDArray[np.uint8], corners: NDArray[np.float64], *,
         length = float(np.linalg.norm(p1 - p0))
         n_samples = int(length * (1 - 2 * end_fraction))
         if n_samples < 4:
-            return c
+            return None
         along = (p1 - p0) / length
         normal = np.array([-along[1], along[0]])
         t = np.linspace(end_fraction, 1 - end_fraction, n_samples)
@@ -250,27 +311,64 @@ def refine_edges(gray: NDArray[np.uint8], corners: NDArray[np.float64], *,
     weight = grad.sum(axis=1)
     shift = (grad @ mid) / np.maximum(weight, 1e-12)
     edge = base + shift[:, None] * normals
-    lines = []
+    lines: list[tuple[NDArray[np.float64], NDArray[np.float64]]] = []
+    line_var: list[tuple[float, float]] = []
+    sq_res: list[float] = []
+    n_res = 0
     start = 0
     for b, _ in sides:
         sl = slice(start, start + len(b))
         start += len(b)
         ok = weight[sl] > 1e-3 * max(float(weight[sl].max()), 1e-9)
         if ok.sum() < 4:
-            return c
-        vx, vy, px, py = cv2.fitLine(edge[sl][ok].astype(np.float32), cv2.DIST_L2, 0, 0.01,
+            return None
+        pts_k = edge[sl][ok]
+        vx, vy, px, py = cv2.fitLine(pts_k.astype(np.float32), cv2.DIST_L2, 0, 0.01,
                                      0.01).ravel()
-        lines.append((np.array([px, py], dtype=np.float64),
-                      np.array([vx, vy], dtype=np.float64)))
+        point = np.array([px, py], dtype=np.float64)
+        direction = np.array([vx, vy], dtype=np.float64)
+        # the line's noise from its points' scatter: offset at the centroid s^2 / n,
+        # angle s^2 / sum(t^2) (t along the line from the centroid; 2 dof are the
+        # fit's). Neighbouring profiles share pixels (bilinear samples 1 px apart, and
+        # whatever blur the image has), so the points are not independent: both
+        # variances grow by (1 + rho) / (1 - rho), rho the residuals' lag-1
+        # correlation along the side (an AR(1) effective sample size)
+        rel = pts_k - point
+        t = rel @ direction
+        d = rel @ np.array([-direction[1], direction[0]])
+        n_k = len(d)
+        ss = float(d @ d)
+        s2 = ss / max(n_k - 2, 1)
+        rho = min(max(float(d[1:] @ d[:-1]) / max(ss, 1e-30), 0.0), 0.9)
+        inflate = (1.0 + rho) / (1.0 - rho)
+        lines.append((point, direction))
+        line_var.append((inflate * s2 / n_k, inflate * s2 / max(float(t @ t), 1e-12)))
+        sq_res.append(float(d @ d))
+        n_res += n_k
     out = np.empty_like(c)
+    # d corner / d (offset, angle) of each line: corner k is where lines k-1 and k meet;
+    # a line moved by delta along its normal at the corner (delta = offset + t * angle)
+    # moves the corner by N^-1 [delta_a, delta_b], N the two lines' normals as rows
+    J = np.zeros((8, 8))
     for k in range(4):
-        (pa, da), (pb, db) = lines[k - 1], lines[k]  # corner k joins sides k-1 and k
+        ka, kb = (k - 1) % 4, k
+        (pa, da), (pb, db) = lines[ka], lines[kb]
         a = np.column_stack([da, -db])
         if abs(np.linalg.det(a)) < 1e-6:
-            return c
+            return None
         s_ab = np.linalg.solve(a, pb - pa)
         out[k] = pa + s_ab[0] * da
-    out += np.array([x0, y0], dtype=np.float64)
-    if np.max(np.linalg.norm(out - c, axis=1)) > half_width_px:
-        return c
-    return out
+        n_inv = np.linalg.inv(np.array([[-da[1], da[0]], [-db[1], db[0]]]))
+        for col, (kl, pl, dl) in enumerate(((ka, pa, da), (kb, pb, db))):
+            t_at = float((out[k] - pl) @ dl)
+            J[2 * k:2 * k + 2, 2 * kl] += n_inv[:, col]
+            J[2 * k:2 * k + 2, 2 * kl + 1] += n_inv[:, col] * t_at
+    # each side's normal points outwards or inwards: d corners / d (all sides outwards)
+    centre = out.mean(axis=0)
+    outward = np.zeros(8)
+    for k, (p, d) in enumerate(lines):
+        sign = 1.0 if float((p - centre) @ np.array([-d[1], d[0]])) > 0 else -1.0
+        outward += sign * J[:, 2 * k]
+    cov = J @ np.diag(np.ravel(line_var)) @ J.T
+    return EdgeFit(out, 0.5 * (cov + cov.T), outward,
+                   float(np.sqrt(sum(sq_res) / max(n_res, 1))))

@@ -106,10 +106,15 @@ class TrackerConfig:
     it), ``max_speed_m_s`` / ``max_angular_speed_rad_s`` plus ``jump_margin_m`` /
     ``jump_margin_rad`` (implausible jumps between accepted frames, from their
     ``stamp_ns``); after ``jump_reset_after`` refusals in a row the old pose is
-    forgotten (the marker really is elsewhere). ``corner_sigma_px`` is the corner noise
-    the fusion weighs the image with; ``depth_shrink`` how far about its centre the
-    black square is scaled to pick the depth pixels on the marker plane (1.1 stays
-    inside a one-cell quiet zone, which reaches 1.25); ``depth_floor_m`` a systematic
+    forgotten (the marker really is elsewhere). The fusion weighs the corners with the
+    detector's edge fit of each frame (its covariance, from the scatter of the edge
+    points) plus ``edge_bias_px`` of a bias common to the four sides (which the
+    scatter cannot show; it makes the square look larger or smaller, i.e. PnP's range,
+    so range stays the depth image's); ``corner_sigma_px`` is the corner noise for
+    corners without an edge fit (``edge_covariance=False``, or no edge step);
+    ``depth_shrink`` how far about its centre the
+    black square is scaled to pick the depth pixels on the marker plane (1.15 stays
+    0.05 of the side inside a one-cell quiet zone, which reaches 1.25); ``depth_floor_m`` a systematic
     depth error no averaging removes, added to the plane's offset uncertainty.
     """
 
@@ -120,10 +125,13 @@ class TrackerConfig:
     detector: DetectorConfig = field(default_factory=DetectorConfig)
     use_depth: bool = True
     corner_sigma_px: float = 0.1
+    edge_covariance: bool = True
+    edge_bias_px: float = 0.05
+    corner_floor_px: float = 0.02
     max_reprojection_px: float = 1.0
     border_margin_px: float = 3.0
     min_side_px: float = 12.0
-    depth_shrink: float = 1.1
+    depth_shrink: float = 1.15
     depth_min_points: int = 40
     depth_floor_m: float = 3e-4
     max_depth_distance_m: float = 0.03
@@ -140,7 +148,10 @@ class TrackerConfig:
                            as_transform(self.base_T_camera, "base_T_camera"))
         object.__setattr__(self, "flange_T_marker",
                            as_transform(self.flange_T_marker, "flange_T_marker"))
-        positive = ("corner_sigma_px", "max_reprojection_px", "min_side_px", "depth_shrink",
+        if not (np.isfinite(self.edge_bias_px) and self.edge_bias_px >= 0):
+            raise ConfigError(f"TrackerConfig.edge_bias_px must be finite and >= 0 (px), got "
+                              f"{self.edge_bias_px}")
+        positive = ("corner_sigma_px", "corner_floor_px", "max_reprojection_px", "min_side_px", "depth_shrink",
                     "max_depth_distance_m", "max_depth_normal_deg", "max_speed_m_s",
                     "max_angular_speed_rad_s")
         for name in positive:
@@ -342,7 +353,8 @@ class Tracker:
                 return refuse(RejectReason.DEPTH_DISAGREES)
 
         fused: FusedPose = fuse_pose(pnp_T, c, cfg.marker.side_m, intr, plane,
-                                     corner_sigma_px=cfg.corner_sigma_px)
+                                     corner_sigma_px=cfg.corner_sigma_px,
+                                     corner_covariance=self._corner_covariance(det))
         camera_T_marker = fused.camera_T_marker
         q.update(fused=plane is not None, sigma=tuple(float(s) for s in fused.sigma))
         if not (np.all(np.isfinite(camera_T_marker)) and np.all(np.isfinite(fused.sigma))):
@@ -370,6 +382,17 @@ class Tracker:
             return refuse(RejectReason.NUMERICAL)
         return TrackResult(True, None, Quality(**q), stamp, frame.cycle, via_index,
                            camera_T_marker, base_T_marker, base_T_flange, error, pnp_T, c)
+
+    def _corner_covariance(self, det: Detection) -> NDArray[np.float64] | None:
+        """The edge fit's corner covariance plus the common edge bias (None: use
+        ``corner_sigma_px``). Floored at 1e-3 px per coordinate: a noiseless image
+        must not make the corners infinitely sure."""
+        cfg = self.config
+        if not cfg.edge_covariance or det.edges is None:
+            return None
+        g = det.edges.outward
+        return (det.edges.covariance + cfg.edge_bias_px**2 * np.outer(g, g)
+                + cfg.corner_floor_px**2 * np.eye(8))
 
     def _is_jump(self, stamp_ns: int, camera_T_marker: NDArray[np.float64]) -> bool:
         assert self._last is not None
