@@ -112,9 +112,9 @@ class TrackerConfig:
     scatter cannot show; it makes the square look larger or smaller, i.e. PnP's range,
     so range stays the depth image's); ``corner_sigma_px`` is the corner noise for
     corners without an edge fit (``edge_covariance=False``, or no edge step);
-    ``depth_shrink`` how far about its centre the
-    black square is scaled to pick the depth pixels on the marker plane (1.15 stays
-    0.05 of the side inside a one-cell quiet zone, which reaches 1.25); ``depth_floor_m`` a systematic
+    ``depth_shrink`` how far about its centre the black square is scaled to pick the
+    depth pixels on the marker plane (1.15 stays 0.05 of the side inside a one-cell
+    quiet zone, which reaches 1.25); ``depth_floor_m`` a systematic
     depth error no averaging removes, added to the plane's offset uncertainty.
     """
 
@@ -151,8 +151,8 @@ class TrackerConfig:
         if not (np.isfinite(self.edge_bias_px) and self.edge_bias_px >= 0):
             raise ConfigError(f"TrackerConfig.edge_bias_px must be finite and >= 0 (px), got "
                               f"{self.edge_bias_px}")
-        positive = ("corner_sigma_px", "corner_floor_px", "max_reprojection_px", "min_side_px", "depth_shrink",
-                    "max_depth_distance_m", "max_depth_normal_deg", "max_speed_m_s",
+        positive = ("corner_sigma_px", "corner_floor_px", "max_reprojection_px", "min_side_px",
+                    "depth_shrink", "max_depth_distance_m", "max_depth_normal_deg", "max_speed_m_s",
                     "max_angular_speed_rad_s")
         for name in positive:
             value = getattr(self, name)
