@@ -160,7 +160,7 @@ def test_a_cell_file_naming_a_missing_calib_file_is_refused_before_start(calib: 
 
 def test_every_problem_is_listed_at_once(calib: Path) -> None:
     break_line(calib / "base_T_camera.yaml", r"^child: camera$", "child: camera_link")
-    break_line(calib / "marker.yaml", r"^side_m: 0.120$", "side_m: 120")
+    break_line(calib / "marker.yaml", r"^side_m: 0.150$", "side_m: 150")
     message = refused(lambda: check_cell(calib / "cell.toml"), "2 problem(s) before start",
                       "base_T_camera.yaml", "marker.yaml")
     assert message.count("\n  - ") == 2
@@ -272,13 +272,13 @@ def test_a_broken_camera_file_is_refused_before_start(
 
 
 MARKER_FAULTS = [
-    ("side in mm", r"^side_m: 0.120$", "side_m: 120",
-     ["side_m = 120 is more than 1 m", "side_m is in metres", "write side_m: 0.12"]),
+    ("side in mm", r"^side_m: 0.150$", "side_m: 150",
+     ["side_m = 150 is more than 1 m", "side_m is in metres", "write side_m: 0.15"]),
     ("id not in the dictionary", r"^id: 42$", "id: 300",
      ["marker id 300 is not in DICT_6X6_250", "ids 0..249"]),
     ("unknown dictionary", r"^dictionary: DICT_6X6_250$", "dictionary: DICT_6X6_2500",
      ["unknown ArUco dictionary 'DICT_6X6_2500'", "DICT_6X6_250"]),
-    ("missing side", r"^side_m: 0.120$", "",
+    ("missing side", r"^side_m: 0.150$", "",
      ["side_m (m)", "KeyError('side_m')"]),
     ("id not a whole number", r"^id: 42$", "id: 42.7",
      ["id must be a whole number (the ArUco marker id), got 42.7"]),

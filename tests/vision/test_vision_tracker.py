@@ -170,10 +170,14 @@ def test_partial_and_high_reprojection(scene, intrinsics):
     _check_refusal(wide.process(frame), RejectReason.PARTIAL)
     small = Tracker(TrackerConfig(marker=SPEC, min_side_px=200))
     _check_refusal(small.process(frame), RejectReason.PARTIAL)
-    # one corner dragged ~10 px (a bent print, a smudge on the lens): no square fits
+    # one corner dragged by a sixth of the side (a bent print, a smudge on the lens; 10 px
+    # for a 120 mm marker here): no square fits
+    side_px = float(np.min(np.linalg.norm(corners - np.roll(corners, -1, 0), axis=1)))
+    drag, reach = side_px / 6.0, side_px / 5.0
     h, w = frame.rgb.shape[:2]
     vv, uu = np.mgrid[0:h, 0:w].astype(np.float32)
-    bump = 10.0 * np.exp(-((uu - corners[0, 0]) ** 2 + (vv - corners[0, 1]) ** 2) / (2 * 12.0**2))
+    bump = drag * np.exp(-((uu - corners[0, 0]) ** 2 + (vv - corners[0, 1]) ** 2)
+                         / (2 * reach**2))
     warped = cv2.remap(frame.rgb, (uu - bump).astype(np.float32), vv, cv2.INTER_LINEAR)
     bent = replace(frame, rgb=np.ascontiguousarray(warped))
     result = Tracker(TrackerConfig(marker=SPEC)).process(bent)

@@ -110,7 +110,9 @@ class TrackerConfig:
     detector's edge fit of each frame (its covariance, from the scatter of the edge
     points) plus ``edge_bias_px`` of a bias common to the four sides (which the
     scatter cannot show; it makes the square look larger or smaller, i.e. PnP's range,
-    so range stays the depth image's); ``corner_sigma_px`` is the corner noise for
+    so range stays the depth image's) and ``corner_floor_px`` per coordinate (pixel-grid
+    errors that leave no scatter either: near grid alignment a rendered corner is off by
+    ~0.02 px with a fit that claims 0.004); ``corner_sigma_px`` is the corner noise for
     corners without an edge fit (``edge_covariance=False``, or no edge step);
     ``depth_shrink`` how far about its centre the black square is scaled to pick the
     depth pixels on the marker plane (1.15 stays 0.05 of the side inside a one-cell
