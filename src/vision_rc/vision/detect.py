@@ -299,7 +299,7 @@ def _fit_edges_once(g: NDArray[np.float32], local: NDArray[np.float64], half_wid
             return None
         along = (p1 - p0) / length
         normal = np.array([-along[1], along[0]])
-        t = np.linspace(end_fraction, 1 - end_fraction, n_samples)
+        t = end_fraction + (1 - 2 * end_fraction) / (n_samples - 1) * np.arange(n_samples)
         sides.append((p0 + t[:, None] * (p1 - p0), normal))
     # one remap for the four sides' profiles
     base = np.concatenate([b for b, _ in sides])
@@ -353,16 +353,25 @@ def _fit_edges_once(g: NDArray[np.float32], local: NDArray[np.float64], half_wid
     for k in range(4):
         ka, kb = (k - 1) % 4, k
         (pa, da), (pb, db) = lines[ka], lines[kb]
-        a = np.column_stack([da, -db])
-        if abs(np.linalg.det(a)) < 1e-6:
+        ax, ay, bx, by = float(da[0]), float(da[1]), float(db[0]), float(db[1])
+        # pa + s da = pb + u db; the 2x2 algebra written out (this runs per frame)
+        cross = bx * ay - ax * by  # det [da, -db]; the normals' det is the same
+        if abs(cross) < 1e-6:
             return None
-        s_ab = np.linalg.solve(a, pb - pa)
-        out[k] = pa + s_ab[0] * da
-        n_inv = np.linalg.inv(np.array([[-da[1], da[0]], [-db[1], db[0]]]))
-        for col, (kl, pl, dl) in enumerate(((ka, pa, da), (kb, pb, db))):
-            t_at = float((out[k] - pl) @ dl)
-            J[2 * k:2 * k + 2, 2 * kl] += n_inv[:, col]
-            J[2 * k:2 * k + 2, 2 * kl + 1] += n_inv[:, col] * t_at
+        dx, dy = float(pb[0] - pa[0]), float(pb[1] - pa[1])
+        s_a = (by * dx - bx * dy) / -cross
+        ox, oy = float(pa[0]) + s_a * ax, float(pa[1]) + s_a * ay
+        out[k] = ox, oy
+        # N = [[-ay, ax], [-by, bx]] (the lines' normals); N^-1 = [[bx, -ax], [by, -ay]] / det
+        det_n = -ay * bx + ax * by
+        cols = ((bx / det_n, by / det_n), (-ax / det_n, -ay / det_n))
+        for (kl, pl, (ux, uy)), (cx, cy) in zip(((ka, pa, (ax, ay)), (kb, pb, (bx, by))),
+                                                 cols, strict=True):
+            t_at = (ox - float(pl[0])) * ux + (oy - float(pl[1])) * uy
+            J[2 * k, 2 * kl] += cx
+            J[2 * k + 1, 2 * kl] += cy
+            J[2 * k, 2 * kl + 1] += cx * t_at
+            J[2 * k + 1, 2 * kl + 1] += cy * t_at
     # each side's normal points outwards or inwards: d corners / d (all sides outwards)
     centre = out.mean(axis=0)
     outward = np.zeros(8)
