@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from vision_rc.errors import ConfigError
 from vision_rc.sim.camera import CameraIntrinsics, CameraNoise, FloatingMarkerScene
 from vision_rc.vision import DetectorConfig, MarkerDetector, aruco_dictionary, to_gray
 from vision_rc.vision.detect import fit_edges, refine_edges
@@ -144,3 +145,10 @@ def test_edge_fit_outward_is_how_the_corners_move_when_the_square_grows():
         grown.append(pa + s[0] * da)
     np.testing.assert_allclose(0.5 * fit.outward, (np.array(grown) - truth).ravel(),
                                atol=0.02)
+
+
+def test_fit_edges_needs_at_least_one_pass():
+    rng = np.random.default_rng(1)
+    truth = _random_quad(rng)
+    with pytest.raises(ConfigError, match="passes >= 1"):
+        fit_edges(_drawn_quad(truth, rng, 2.0), truth, passes=0)

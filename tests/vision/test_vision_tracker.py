@@ -10,10 +10,11 @@ import cv2
 import numpy as np
 import pytest
 
-from vision_rc.errors import ShapeError
+from vision_rc.errors import ConfigError, ShapeError
 from vision_rc.sim.camera import CameraIntrinsics, CameraNoise, FloatingMarkerScene
 from vision_rc.transforms import invert, pose_error, transform_from_pose_vector
 from vision_rc.vision import (
+    DetectorConfig,
     MarkerSpec,
     PoseCandidate,
     RejectReason,
@@ -330,3 +331,27 @@ def test_fuse_pose_with_a_corner_covariance(intrinsics):
             fuse_pose(start, biased, SIDE, intrinsics, plane, corner_covariance=bad)
     with pytest.raises(ShapeError, match="corner_sigma_px"):
         fuse_pose(start, biased, SIDE, intrinsics, plane)
+
+
+@pytest.mark.parametrize("field, value", [("edge_bias_px", -0.01), ("edge_bias_px", np.nan),
+                                          ("corner_floor_px", 0.0), ("corner_sigma_px", -1.0)])
+def test_corner_noise_settings_are_checked(field, value):
+    with pytest.raises(ConfigError, match=f"TrackerConfig.{field}"):
+        TrackerConfig(marker=SPEC, **{field: value})
+
+
+def test_the_edge_fit_covariance_reaches_the_fusion(scene, intrinsics):
+    """The detector's edge fit is what the tracker weighs the corners with; without an
+    edge fit (edge step off) it falls back to ``corner_sigma_px``."""
+    truth = scene.random_pose(np.random.default_rng(8), 1.2, 30)
+    frame = scene.render(truth)
+    tracker = Tracker(TrackerConfig(marker=SPEC))
+    (det,) = tracker.detector.detect(cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2GRAY), {42})
+    assert det.edges is not None
+    cov = tracker._corner_covariance(det)
+    assert cov is not None and cov.shape == (8, 8)
+    assert np.linalg.eigvalsh(cov).min() >= 0.02**2 * (1 - 1e-9)  # the floor
+    no_edges = Tracker(TrackerConfig(marker=SPEC, detector=DetectorConfig(edge_refinement=False)))
+    (plain,) = no_edges.detector.detect(cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2GRAY), {42})
+    assert plain.edges is None and no_edges._corner_covariance(plain) is None
+    assert no_edges.process(frame).accepted
