@@ -287,7 +287,6 @@ def fit_edges(gray: NDArray[np.uint8], corners: NDArray[np.float64], *,
 def _fit_edges_once(g: NDArray[np.float32], local: NDArray[np.float64], half_width_px: float,
                     step_px: float, end_fraction: float) -> EdgeFit | None:
     """One pass of :func:`fit_edges` on the crop ``g`` (corners in its pixels)."""
-    c = local
     offsets = np.arange(-half_width_px, half_width_px + 1e-9, step_px)
     mid = 0.5 * (offsets[1:] + offsets[:-1])
     sides = []
@@ -343,9 +342,9 @@ def _fit_edges_once(g: NDArray[np.float32], local: NDArray[np.float64], half_wid
         inflate = (1.0 + rho) / (1.0 - rho)
         lines.append((point, direction))
         line_var.append((inflate * s2 / n_k, inflate * s2 / max(float(t @ t), 1e-12)))
-        sq_res.append(float(d @ d))
+        sq_res.append(ss)
         n_res += n_k
-    out = np.empty_like(c)
+    out = np.empty_like(local)
     # d corner / d (offset, angle) of each line: corner k is where lines k-1 and k meet;
     # a line moved by delta along its normal at the corner (delta = offset + t * angle)
     # moves the corner by N^-1 [delta_a, delta_b], N the two lines' normals as rows

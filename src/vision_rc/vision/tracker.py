@@ -386,9 +386,8 @@ class Tracker:
                            camera_T_marker, base_T_marker, base_T_flange, error, pnp_T, c)
 
     def _corner_covariance(self, det: Detection) -> NDArray[np.float64] | None:
-        """The edge fit's corner covariance plus the common edge bias (None: use
-        ``corner_sigma_px``). Floored at 1e-3 px per coordinate: a noiseless image
-        must not make the corners infinitely sure."""
+        """The edge fit's corner covariance, plus the common edge bias along ``outward``
+        and ``corner_floor_px`` per coordinate (None: use ``corner_sigma_px``)."""
         cfg = self.config
         if not cfg.edge_covariance or det.edges is None:
             return None
