@@ -276,17 +276,25 @@ def fit_edges(gray: NDArray[np.uint8], corners: NDArray[np.float64], *,
     fit = None
     for _ in range(passes):
         fit = _fit_edges_once(g, local, half_width_px, step_px, end_fraction)
-        if fit is None or np.max(np.linalg.norm(fit.corners - (c - origin), axis=1)) > \
+        if fit is None or np.max(np.linalg.norm(fit[0] - (c - origin), axis=1)) > \
                 half_width_px:
             return None
-        local = fit.corners
+        local = fit[0]
     assert fit is not None
-    return EdgeFit(fit.corners + origin, fit.covariance, fit.outward, fit.residual_px)
+    corners_local, lines, line_var, residual = fit
+    covariance, outward = _corner_covariance(corners_local, lines, line_var)
+    return EdgeFit(corners_local + origin, covariance, outward, residual)
+
+
+_Line = tuple[NDArray[np.float64], NDArray[np.float64]]  # (point, unit direction)
 
 
 def _fit_edges_once(g: NDArray[np.float32], local: NDArray[np.float64], half_width_px: float,
-                    step_px: float, end_fraction: float) -> EdgeFit | None:
-    """One pass of :func:`fit_edges` on the crop ``g`` (corners in its pixels)."""
+                    step_px: float, end_fraction: float
+                    ) -> tuple[NDArray[np.float64], list[_Line], list[tuple[float, float]],
+                               float] | None:
+    """One pass of :func:`fit_edges` on the crop ``g`` (corners in its pixels): the new
+    corners, the four lines, each line's (offset, angle) variance and the RMS residual."""
     offsets = np.arange(-half_width_px, half_width_px + 1e-9, step_px)
     mid = 0.5 * (offsets[1:] + offsets[:-1])
     sides = []
@@ -310,7 +318,7 @@ def _fit_edges_once(g: NDArray[np.float32], local: NDArray[np.float64], half_wid
     weight = grad.sum(axis=1)
     shift = (grad @ mid) / np.maximum(weight, 1e-12)
     edge = base + shift[:, None] * normals
-    lines: list[tuple[NDArray[np.float64], NDArray[np.float64]]] = []
+    lines: list[_Line] = []
     line_var: list[tuple[float, float]] = []
     sq_res: list[float] = []
     n_res = 0
@@ -345,23 +353,34 @@ def _fit_edges_once(g: NDArray[np.float32], local: NDArray[np.float64], half_wid
         sq_res.append(ss)
         n_res += n_k
     out = np.empty_like(local)
-    # d corner / d (offset, angle) of each line: corner k is where lines k-1 and k meet;
-    # a line moved by delta along its normal at the corner (delta = offset + t * angle)
-    # moves the corner by N^-1 [delta_a, delta_b], N the two lines' normals as rows
+    for k in range(4):
+        (pa, da), (pb, db) = lines[k - 1], lines[k]  # corner k joins sides k-1 and k
+        ax, ay, bx, by = float(da[0]), float(da[1]), float(db[0]), float(db[1])
+        # pa + s da = pb + u db; the 2x2 algebra written out (this runs per frame)
+        cross = bx * ay - ax * by  # det [da, -db]
+        if abs(cross) < 1e-6:
+            return None
+        dx, dy = float(pb[0] - pa[0]), float(pb[1] - pa[1])
+        s_a = (by * dx - bx * dy) / -cross
+        out[k] = float(pa[0]) + s_a * ax, float(pa[1]) + s_a * ay
+    return out, lines, line_var, float(np.sqrt(sum(sq_res) / max(n_res, 1)))
+
+
+def _corner_covariance(corners: NDArray[np.float64], lines: list[_Line],
+                       line_var: list[tuple[float, float]]
+                       ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The corners' (8, 8) covariance from the lines' (offset, angle) variances, and
+    ``outward`` (d corners / d every side 1 px outwards)."""
+    # corner k is where lines k-1 and k meet; a line moved by delta along its normal at
+    # the corner (delta = offset + t * angle) moves the corner by N^-1 [delta_a, delta_b],
+    # N the two lines' normals as rows
     J = np.zeros((8, 8))
     for k in range(4):
         ka, kb = (k - 1) % 4, k
         (pa, da), (pb, db) = lines[ka], lines[kb]
         ax, ay, bx, by = float(da[0]), float(da[1]), float(db[0]), float(db[1])
-        # pa + s da = pb + u db; the 2x2 algebra written out (this runs per frame)
-        cross = bx * ay - ax * by  # det [da, -db]; the normals' det is the same
-        if abs(cross) < 1e-6:
-            return None
-        dx, dy = float(pb[0] - pa[0]), float(pb[1] - pa[1])
-        s_a = (by * dx - bx * dy) / -cross
-        ox, oy = float(pa[0]) + s_a * ax, float(pa[1]) + s_a * ay
-        out[k] = ox, oy
-        # N = [[-ay, ax], [-by, bx]] (the lines' normals); N^-1 = [[bx, -ax], [by, -ay]] / det
+        ox, oy = float(corners[k, 0]), float(corners[k, 1])
+        # N = [[-ay, ax], [-by, bx]]; N^-1 = [[bx, -ax], [by, -ay]] / det
         det_n = -ay * bx + ax * by
         cols = ((bx / det_n, by / det_n), (-ax / det_n, -ay / det_n))
         for (kl, pl, (ux, uy)), (cx, cy) in zip(((ka, pa, (ax, ay)), (kb, pb, (bx, by))),
@@ -371,12 +390,11 @@ def _fit_edges_once(g: NDArray[np.float32], local: NDArray[np.float64], half_wid
             J[2 * k + 1, 2 * kl] += cy
             J[2 * k, 2 * kl + 1] += cx * t_at
             J[2 * k + 1, 2 * kl + 1] += cy * t_at
-    # each side's normal points outwards or inwards: d corners / d (all sides outwards)
-    centre = out.mean(axis=0)
+    # each side's normal points outwards or inwards
+    centre = corners.mean(axis=0)
     outward = np.zeros(8)
     for k, (p, d) in enumerate(lines):
         sign = 1.0 if float((p - centre) @ np.array([-d[1], d[0]])) > 0 else -1.0
         outward += sign * J[:, 2 * k]
     cov = J @ np.diag(np.ravel(line_var)) @ J.T
-    return EdgeFit(out, 0.5 * (cov + cov.T), outward,
-                   float(np.sqrt(sum(sq_res) / max(n_res, 1))))
+    return 0.5 * (cov + cov.T), outward
