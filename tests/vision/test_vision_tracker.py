@@ -355,3 +355,28 @@ def test_the_edge_fit_covariance_reaches_the_fusion(scene, intrinsics):
     (plain,) = no_edges.detector.detect(cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2GRAY), {42})
     assert plain.edges is None and no_edges._corner_covariance(plain) is None
     assert no_edges.process(frame).accepted
+
+
+def test_orientation_where_the_demo_holds_the_marker(scene):
+    """The workspace demo holds the marker facing the camera at 1.2-1.3 m, where PnP knows
+    little of the tilt and the orientation is the depth plane's. The demo asks at most
+    0.2 deg after learning, i.e. of one measurement at every via-point: the calib/
+    marker (150 mm) gives 0.064-0.074 deg RMS here (three seeds, 40 frames; 120 mm:
+    about 0.11)."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(0)
+    tracker = Tracker(TrackerConfig(marker=SPEC))
+    rot = []
+    for k in range(40):
+        truth = np.eye(4)
+        truth[:3, :3] = Rotation.from_euler("xyz", [180 + rng.uniform(-1.2, 1.2),
+                                                    rng.uniform(-1.2, 1.2), rng.uniform(-3, 3)],
+                                            degrees=True).as_matrix()
+        truth[:3, 3] = [rng.uniform(-0.15, 0.15), rng.uniform(-0.1, 0.1), rng.uniform(1.2, 1.3)]
+        tracker.reset()
+        result = tracker.process(scene.render(truth, stamp_ns=k * 10**9))
+        assert result.accepted, result.reason
+        rot.append(_errors(truth, result.camera_T_marker)[1])
+    rms = float(np.sqrt(np.mean(np.square(rot))))
+    assert rms <= 0.1, f"orientation RMS {rms:.3f} deg facing the camera"
