@@ -65,7 +65,7 @@ import logging
 import threading
 import time
 from collections import Counter, defaultdict, deque
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -938,7 +938,6 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event, *,
                 rc.learning_on, rc.used[done], rc.missing[done], rc.rejected[done],
                 dict(rc.refused), text).encode())
 
-
     def publish(start: int, q: FloatArray, path: bool = True) -> None:
         knot = start // rc.N
         payload = _chunk_message(rc, start, q, path)
@@ -954,18 +953,23 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event, *,
     sim_state: msg.SimStatus | None = None
     log.info("rc streaming: n = %d, N = %d, degree %d, kp = %g I6, %s", rc.n, rc.N,
              rc.degree, rc.kp, cfg.mode)
-    def poll_sim(timeout: float = 0.0) -> None:
-        """Lockstep: the sim's progress; a sim that says it waits for setpoints this rc
-        has sent lost them in transport: they go out again (it drops what it has)."""
-        nonlocal sim_knot
+
+    def sim_statuses(timeout: float = 0.0) -> Iterator[msg.SimStatus]:
+        """The sim's statuses that are in (waiting up to ``timeout`` for the first);
+        undecodable ones are counted and skipped."""
         while (status := (sim_status.recv(timeout=timeout) if timeout > 0
                           else sim_status.try_recv())) is not None:
             timeout = 0.0
             try:
-                state = msg.SimStatus.decode(status)
+                yield msg.SimStatus.decode(status)
             except DecodeError:
                 rc.refused["sim_status_decode"] += 1
-                continue
+
+    def poll_sim(timeout: float = 0.0) -> None:
+        """Lockstep: the sim's progress; a sim that says it waits for setpoints this rc
+        has sent lost them in transport: they go out again (it drops what it has)."""
+        nonlocal sim_knot
+        for state in sim_statuses(timeout):
             sim_knot = max(sim_knot, state.knot)
             if state.message == msg.SIM_WAITING and state.buffer_end < rc.sent_end:
                 # only what went out over a second ago: not a chunk still on its way
@@ -982,12 +986,8 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event, *,
 
     def read_sim_status() -> None:
         nonlocal sim_state, sim_knot
-        while (status := sim_status.try_recv()) is not None:
-            try:
-                sim_state = msg.SimStatus.decode(status)
-                sim_knot = sim_state.knot
-            except DecodeError:
-                rc.refused["sim_status_decode"] += 1
+        for sim_state in sim_statuses():
+            sim_knot = sim_state.knot
         if sim_state is not None and sim_state.health == "underrun":
             rc.hold_seen(sim_state.buffer_end)  # before any error measured while it holds
         elif sim_state is not None and sim_state.health == "ok":
