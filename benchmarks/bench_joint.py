@@ -18,12 +18,12 @@ import numpy as np
 import pinocchio as pin
 import pybullet as pb
 
-from vision_rc.calib import load_cell_config, load_transform
+from vision_rc.apps.run import joint_via_points, run_joint
+from vision_rc.config.calib import load_cell_config, load_transform
 from vision_rc.core.bspline import BSplineGenerator, periodic_control_points, sample_periodic
 from vision_rc.kinematics import RobotModel, StreamingIK
-from vision_rc.runner import joint_via_points, run_joint
-from vision_rc.scenario import base_targets, fig15_via_points, flange_targets
 from vision_rc.sim import Cell
+from vision_rc.task.path import base_targets, fig15_via_points, flange_targets
 from vision_rc.transforms import pose_vector_from_transform, transform_from_pose_vector
 
 

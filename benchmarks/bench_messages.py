@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from vision_rc.messages import DepthImage, RgbImage
+from vision_rc.wire.messages import DepthImage, RgbImage
 
 
 def _best_ms(fn, repeat: int) -> tuple[float, float]:

@@ -371,7 +371,7 @@ def _reference_noise(noise: CameraNoise, rgb: np.ndarray, depth: np.ndarray,
 def camera_table(repeats: int) -> None:
     """Where RGBDCamera.render's time goes on the cell (robot at home), and the noise
     statistics of the camera's noise code against the previous one."""
-    from vision_rc import calib
+    from vision_rc.config import calib
     from vision_rc.sim.cell import Cell
 
     def best(fn) -> tuple[float, float]:
@@ -382,7 +382,7 @@ def camera_table(repeats: int) -> None:
             times.append(time.perf_counter() - t0)
         return 1e3 * float(np.min(times)), 1e3 * float(np.median(times))
 
-    cfg = calib.load_cell_config(calib.DEFAULT_CELL)
+    cfg = calib.load_cell_config(calib.DEFAULT_CELL_FILE)
     with Cell(cfg, np.random.default_rng(0)) as cell:
         cell.reset(np.asarray(cfg.home, dtype=float))
         cell.render()

@@ -5,8 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from vision_rc.cli import main as cli_main
-from vision_rc.demo import main
+from vision_rc.apps.cli import main as cli_main
+from vision_rc.apps.demo import main
 
 
 def test_core_demo_writes_a_run_folder_with_a_falling_error(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]

@@ -6,8 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from vision_rc.config.learned import LearnedControlPoints, load_learned, save_learned
 from vision_rc.errors import ConfigError
-from vision_rc.learned import LearnedControlPoints, load_learned, save_learned
 
 
 def _learned() -> LearnedControlPoints:

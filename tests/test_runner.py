@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vision_rc.calib import DEFAULT_CELL, load_cell_config
-from vision_rc.runner import main, predicted_contraction, run_joint
+from vision_rc.apps.run import main, predicted_contraction, run_joint
+from vision_rc.config.calib import DEFAULT_CELL_FILE, load_cell_config
 
 # short cycles through the same code: 20 via-points, 0.25 s knot span (5 s per cycle)
 SHORT = {"n": 20}
@@ -69,9 +69,9 @@ def test_learning_off_runs_10_cycles_without_drift(short_config, learned) -> Non
 
 
 def _noisy_config(tmp_path: Path) -> Path:
-    text = DEFAULT_CELL.read_text()
+    text = DEFAULT_CELL_FILE.read_text()
     text = text.replace("noise_rad = 0.0", "noise_rad = 2e-6")
-    text = re.sub(r'"([a-z_A-Z]+\.yaml)"', lambda m: f'"{DEFAULT_CELL.parent / m.group(1)}"',
+    text = re.sub(r'"([a-z_A-Z]+\.yaml)"', lambda m: f'"{DEFAULT_CELL_FILE.parent / m.group(1)}"',
                   text)
     path = tmp_path / "cell.toml"
     path.write_text(text)

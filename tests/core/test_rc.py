@@ -8,6 +8,7 @@ import sys
 import numpy as np
 import pytest
 
+from vision_rc.apps.lagdemo import LagDemoConfig, run_lag_demo
 from vision_rc.core import (
     BSplineRC,
     interpolation_fir,
@@ -15,7 +16,6 @@ from vision_rc.core import (
     stability_report,
     via_point_weights,
 )
-from vision_rc.lagdemo import LagDemoConfig, run_lag_demo
 
 
 def _via(n: int = 30, dim: int = 2, seed: int = 0) -> np.ndarray:

@@ -21,9 +21,9 @@ from pathlib import Path
 import numpy as np
 from mcap.reader import make_reader
 
-from vision_rc import messages as m
-from vision_rc.services.config import load_launch_file
+from vision_rc.config.launch import load_launch_file
 from vision_rc.services.recorder import McapRecorder
+from vision_rc.wire import messages as m
 
 HERE = Path(__file__).resolve().parent
 LAUNCH = HERE / "record.toml"
@@ -38,7 +38,7 @@ def main() -> int:
     via_stamps = {sched.via_sample(0, i) * sched.Ts_ns: i for i in range(n)}
     with tempfile.TemporaryDirectory() as tmp:
         run = Path(tmp) / "run"
-        subprocess.run([sys.executable, "-m", "vision_rc.cli", "launch", str(LAUNCH),
+        subprocess.run([sys.executable, "-m", "vision_rc.apps.cli", "launch", str(LAUNCH),
                         "--cycles", "1", "--out", str(run), "--quiet"], check=True)
         keep: list[tuple[str, bytes, int]] = []
         meta: dict[str, str] = {}

@@ -20,8 +20,10 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from vision_rc.calib import (
-    DEFAULT_CELL,
+from vision_rc.apps.lagdemo import closed_yz_path
+from vision_rc.apps.preflight import check_cell, check_kp, check_launch_file, main
+from vision_rc.config.calib import (
+    DEFAULT_CELL_FILE,
     KP_NOMINAL_MAX,
     load_cell_config,
     load_sim_truth,
@@ -30,13 +32,11 @@ from vision_rc.calib import (
 )
 from vision_rc.core import BSplineGenerator, BSplineRC, sample_periodic, stability_report
 from vision_rc.errors import ConfigError
-from vision_rc.lagdemo import closed_yz_path
-from vision_rc.plants import LaggedPlant, LaggedPlantConfig
-from vision_rc.preflight import check_cell, check_kp, check_launch_file, main
+from vision_rc.plants.lagged import LaggedPlant, LaggedPlantConfig
 
 pytestmark = pytest.mark.faults
 
-CALIB = DEFAULT_CELL.parent
+CALIB = DEFAULT_CELL_FILE.parent
 LAUNCH_FILE = CALIB.parent / "services" / "cell.toml"
 
 
@@ -68,10 +68,10 @@ def refused(load: Callable[[], object], *fragments: str) -> str:
 
 
 def test_the_shipped_files_pass_every_check() -> None:
-    cfg = check_cell(DEFAULT_CELL, truth=True)
+    cfg = check_cell(DEFAULT_CELL_FILE, truth=True)
     assert cfg.N * cfg.Ts == pytest.approx(cfg.T)
     check_launch_file(LAUNCH_FILE, truth=True)
-    assert main([str(DEFAULT_CELL), str(LAUNCH_FILE), "--truth"]) == 0
+    assert main([str(DEFAULT_CELL_FILE), str(LAUNCH_FILE), "--truth"]) == 0
 
 
 # ------------------------------------------------------------------ the cell file
@@ -314,7 +314,7 @@ def test_a_launch_file_override_beyond_the_nominal_kp_range_is_refused(launch: P
                          ids=["kp 2.5", "T in ms"])
 def test_the_services_own_loader_refuses_a_bad_launch_override(launch: Path, pattern: str,
                                                                replacement: str) -> None:
-    from vision_rc.services.config import load_launch_file
+    from vision_rc.config.launch import load_launch_file
 
     break_line(launch, pattern, replacement)
     with pytest.raises(ConfigError):
@@ -419,7 +419,7 @@ def test_the_cli_checks_a_kp_against_a_measured_bound(calib: Path, capsys) -> No
 
 def with_recorded_report(calib: Path, report, kp: str = "1.0") -> Path:
     """The cell file set up for the recorded robot (n = 30, T = 0.1 s) naming its report."""
-    from vision_rc.calib import save_stability_report
+    from vision_rc.config.calib import save_stability_report
 
     save_stability_report(calib / "robot-stability.json", report, degree=3, r=4, n=30,
                           T=0.1, kp=1.0, metadata={"plant": "lagged 6 Hz"})
@@ -432,7 +432,7 @@ def with_recorded_report(calib: Path, report, kp: str = "1.0") -> Path:
 
 
 def test_a_recorded_report_round_trips(tmp_path: Path, lagging_robot_report) -> None:
-    from vision_rc.calib import load_stability_report, save_stability_report
+    from vision_rc.config.calib import load_stability_report, save_stability_report
 
     save_stability_report(tmp_path / "s.json", lagging_robot_report, degree=3, r=4, n=30,
                           T=0.1, kp=1.0)
@@ -479,7 +479,7 @@ def test_a_broken_recorded_report_is_refused(calib: Path, lagging_robot_report, 
 
 def test_the_cli_checks_a_kp_against_a_recorded_report(calib: Path, lagging_robot_report,
                                                        capsys) -> None:
-    from vision_rc.calib import save_stability_report
+    from vision_rc.config.calib import save_stability_report
 
     report = calib.parent / "robot.json"
     save_stability_report(report, lagging_robot_report, degree=3, r=4, n=30, T=0.1, kp=1.0)
@@ -567,7 +567,7 @@ CELL_VALUES = st.one_of(
 @given(data=st.data())
 def test_fuzz_the_cell_file_refuses_with_a_config_error_only(tmp_path: Path,
                                                             data: st.DataObject) -> None:
-    lines = DEFAULT_CELL.read_text().splitlines()
+    lines = DEFAULT_CELL_FILE.read_text().splitlines()
     fields = [i for i, line in enumerate(lines) if re.match(r"^\w+ = ", line)]
     i = data.draw(st.sampled_from(fields), label="line")
     name = lines[i].split(" = ", 1)[0]

@@ -24,10 +24,10 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from vision_rc import messages as m
+from vision_rc.config.launch import load_launch_file
 from vision_rc.core import BSplineRC, DeviationLimit
-from vision_rc.services.config import load_launch_file
 from vision_rc.services.tracker import injected_outlier
+from vision_rc.wire import messages as m
 
 pytestmark = [pytest.mark.faults, pytest.mark.slow]
 
@@ -67,7 +67,7 @@ def _run(tmp: Path, name: str, port: int, extra: str, *args: str):
     launch_file = _launch_file(tmp, name, extra)
     out = tmp / name
     proc = subprocess.run(
-        [sys.executable, "-m", "vision_rc.cli", "launch", str(launch_file), *SHORT, "--seed",
+        [sys.executable, "-m", "vision_rc.apps.cli", "launch", str(launch_file), *SHORT, "--seed",
          str(SEED), "--entry", f"tcp/127.0.0.1:{port}", "--out", str(out), *args],
         cwd=ROOT, capture_output=True, text=True, timeout=400)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]

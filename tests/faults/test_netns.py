@@ -52,7 +52,7 @@ from test_process_faults import (
     wait_for_log,
 )
 
-from vision_rc import messages as m
+from vision_rc.wire import messages as m
 
 pytestmark = pytest.mark.faults
 
@@ -167,7 +167,7 @@ def test_a_tracker_on_another_host_converges_as_on_one_and_survives_a_cut_link(
     tracker_log = open(tmp_path / "tracker.log", "wb")  # noqa: SIM115 -- closed below
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     tracker = subprocess.Popen(
-        [*h.run_in(h.tracker_ns), sys.executable, "-m", "vision_rc.cli", "service", "tracker",
+        [*h.run_in(h.tracker_ns), sys.executable, "-m", "vision_rc.apps.cli", "service", "tracker",
          "--launch-file", str(launch_file), "--zenoh-config", str(zconf)],
         cwd=ROOT, env=env, stdout=tracker_log, stderr=subprocess.STDOUT)
     rc_log = out / "logs" / "rc.log"

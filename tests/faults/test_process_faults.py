@@ -13,7 +13,7 @@ with a signal once the cell is learning, and checks what the issue asks:
   the cell resumes after SIGCONT, a dead sim stops the set;
 - recorder SIGKILL: launch names it and salvages the log; at most about a second of
   messages is lost (measured against the wall-clock log times);
-- a truncated and a corrupt MCAP: :func:`vision_rc.logtools.check_log` and ``vision-rc
+- a truncated and a corrupt MCAP: :func:`vision_rc.apps.logtools.check_log` and ``vision-rc
   report`` say which file and what is wrong, ``vision-rc log recover`` keeps what is whole.
 
 Detection latencies are printed (``-s``) and recorded in benchmarks/RESULTS.md.
@@ -39,10 +39,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vision_rc import messages as m
+from vision_rc.apps.logtools import check_log, recover
+from vision_rc.apps.report import read_run
 from vision_rc.errors import DecodeError
-from vision_rc.logtools import check_log, recover
-from vision_rc.report import read_run
+from vision_rc.wire import messages as m
 
 pytestmark = pytest.mark.faults
 
@@ -99,7 +99,7 @@ class LaunchRun:
     def __init__(self, args: Sequence[str], prefix: Sequence[str] = ()) -> None:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         self.proc = subprocess.Popen(
-            [*prefix, sys.executable, "-m", "vision_rc.cli", "launch", *args], cwd=ROOT,
+            [*prefix, sys.executable, "-m", "vision_rc.apps.cli", "launch", *args], cwd=ROOT,
             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         self.lines: list[tuple[float, str]] = []
         self._cond = threading.Condition()
@@ -462,7 +462,7 @@ def damaged(tmp_path_factory) -> dict[str, Path]:
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "vision_rc.cli", *args], cwd=ROOT,
+    return subprocess.run([sys.executable, "-m", "vision_rc.apps.cli", *args], cwd=ROOT,
                           capture_output=True, text=True, timeout=120)
 
 
@@ -560,8 +560,8 @@ def test_a_realtime_underrun_is_followed_by_a_smooth_reentry(tmp_path, launched)
     after = next(q for s, q in chunks if s == start + len(ramp))  # the path continues it
     # within the joint limits the rc enforces (URDF velocity, effort over inertia), at most
     # the lead-in's 80 % of the velocity limits, from rest at the held setpoint
+    from vision_rc.config.launch import load_launch_file
     from vision_rc.kinematics import RobotModel
-    from vision_rc.services.config import load_launch_file
     from vision_rc.services.rc import LEAD_IN_SPEED, SetpointLimits
 
     cfg = load_launch_file(tmp_path / "cell.toml").cell_config

@@ -9,11 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vision_rc import messages as m
+from vision_rc.config.launch import load_launch_file
+from vision_rc.config.learned import load_learned, save_learned
 from vision_rc.errors import ConfigError
-from vision_rc.learned import load_learned, save_learned
-from vision_rc.services.config import load_launch_file
 from vision_rc.services.rc import WorkspaceRC
+from vision_rc.wire import messages as m
 
 pytestmark = pytest.mark.faults
 

@@ -28,7 +28,7 @@ import pytest
 
 zenoh = pytest.importorskip("zenoh")
 
-from vision_rc.messages import (  # noqa: E402 -- after the importorskip
+from vision_rc.wire.messages import (  # noqa: E402 -- after the importorskip
     CAMERA_RGB,
     ROBOT_SETPOINTS,
     TRACKER_ERROR,
@@ -36,7 +36,7 @@ from vision_rc.messages import (  # noqa: E402 -- after the importorskip
     key,
     liveliness_prefix,
 )
-from vision_rc.transport import TransportConfig, zenoh_config  # noqa: E402
+from vision_rc.wire.transport import TransportConfig, zenoh_config  # noqa: E402
 
 pytestmark = pytest.mark.faults
 

@@ -17,7 +17,7 @@ DATA = ROOT / "tests" / "data"
 
 def vision_rc(*args: str, **kwargs) -> subprocess.Popen:
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    return subprocess.Popen([sys.executable, "-m", "vision_rc.cli", *args], cwd=ROOT, env=env,
+    return subprocess.Popen([sys.executable, "-m", "vision_rc.apps.cli", *args], cwd=ROOT, env=env,
                             stdout=kwargs.pop("stdout", subprocess.PIPE),
                             stderr=kwargs.pop("stderr", subprocess.STDOUT), **kwargs)
 

@@ -16,8 +16,8 @@ from pathlib import Path
 import pytest
 from procs import DATA, ROOT, vision_rc
 
-from vision_rc import messages as m
-from vision_rc.report import read_run
+from vision_rc.apps.report import read_run
+from vision_rc.wire import messages as m
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
@@ -27,7 +27,7 @@ SHORT = ["--n", "12", "--T", "0.1", "--camera-rate", "0", "--seed", "3"]
 def _launch(tmp_path, port, *extra, name="run"):
     out = tmp_path / name
     proc = subprocess.run(
-        [sys.executable, "-m", "vision_rc.cli", "launch", str(ROOT / "services" / "cell.toml"),
+        [sys.executable, "-m", "vision_rc.apps.cli", "launch", str(ROOT / "services" / "cell.toml"),
          *SHORT, "--entry", f"tcp/127.0.0.1:{port}", "--out", str(out), *extra],
         cwd=ROOT, capture_output=True, text=True, timeout=400)
     return proc, out
@@ -120,7 +120,7 @@ def test_a_dead_required_service_stops_the_rest_and_is_named(tmp_path):
           '[[service]]\nname = "tracker"\nargs = ["--no-such-option"]\n\n'
           '[[service]]\nname = "rc"\n')
     proc = subprocess.run(
-        [sys.executable, "-m", "vision_rc.cli", "launch", str(launch_file), "--entry",
+        [sys.executable, "-m", "vision_rc.apps.cli", "launch", str(launch_file), "--entry",
          "tcp/127.0.0.1:17804", "--out", str(tmp_path / "run"), "--quiet"],
         cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 1

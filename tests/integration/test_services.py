@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from procs import DATA, ROOT, vision_rc
 
-from vision_rc import messages as m
-from vision_rc.logtools import recover
-from vision_rc.report import read_run
-from vision_rc.transport import TransportConfig, ZenohTransport
+from vision_rc.apps.logtools import recover
+from vision_rc.apps.report import read_run
+from vision_rc.wire import messages as m
+from vision_rc.wire.transport import TransportConfig, ZenohTransport
 
 pytestmark = pytest.mark.integration
 

@@ -8,9 +8,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from vision_rc import messages as m
 from vision_rc.errors import DecodeError
 from vision_rc.transforms import transform_from_pose_vector
+from vision_rc.wire import messages as m
 
 #: a fixed profile for these tests only (a global load_profile would change other files')
 FUZZ = settings(max_examples=200, deadline=None, derandomize=True,

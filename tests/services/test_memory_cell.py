@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vision_rc import messages as m
+from vision_rc.config.launch import load_launch_file
 from vision_rc.services import rc, recorder, sim, tracker
-from vision_rc.services.config import load_launch_file
-from vision_rc.transport import MemoryBus
+from vision_rc.wire import messages as m
+from vision_rc.wire.transport import MemoryBus
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 

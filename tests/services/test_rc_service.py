@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vision_rc import messages as m
-from vision_rc.services.config import load_launch_file
+from vision_rc.config.launch import load_launch_file
 from vision_rc.services.rc import WorkspaceRC
+from vision_rc.wire import messages as m
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from vision_rc import messages as m
-from vision_rc.services.config import load_launch_file
+from vision_rc.config.launch import load_launch_file
 from vision_rc.transforms import invert, pose_error
-from vision_rc.transport import MemoryBus
+from vision_rc.wire import messages as m
+from vision_rc.wire.transport import MemoryBus
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 #: a tracker on these frames measures within this of the truth (camera frame)

@@ -6,9 +6,9 @@ from pathlib import Path
 
 import pytest
 
-from vision_rc.calib import DEFAULT_CELL, CellConfig, load_cell_config
+from vision_rc.config.calib import DEFAULT_CELL_FILE, CellConfig, load_cell_config
 
-CALIB = DEFAULT_CELL.parent
+CALIB = DEFAULT_CELL_FILE.parent
 
 
 def write_cell(tmp: Path, *, urdf: str = "vision_rc:urdf/arm6.urdf", flange: str = "flange",

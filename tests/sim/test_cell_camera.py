@@ -6,8 +6,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from vision_rc.calib import CellConfig
-from vision_rc.runner import joint_via_points
+from vision_rc.apps.run import joint_via_points
+from vision_rc.config.calib import CellConfig
 from vision_rc.sim import Cell
 from vision_rc.sim.camera import CameraNoise
 

@@ -8,9 +8,9 @@ import threading
 
 import pytest
 
-from vision_rc import messages as m
 from vision_rc.errors import ConfigError
-from vision_rc.transport import (
+from vision_rc.wire import messages as m
+from vision_rc.wire.transport import (
     MemoryBus,
     TransportConfig,
     ZenohTransport,

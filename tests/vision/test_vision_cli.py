@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 import yaml
 
+from vision_rc.apps.detect import load_depth, main
 from vision_rc.sim.camera import CameraIntrinsics, CameraNoise, FloatingMarkerScene
 from vision_rc.transforms import pose_error
-from vision_rc.vision.cli import load_depth, main
 
 CALIB = Path(__file__).resolve().parents[2] / "calib"
 

@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 import pytest
 
+from vision_rc.apps.detect import main as detect_main
 from vision_rc.vision import (
     DetectorConfig,
     MarkerDetector,
@@ -22,7 +23,6 @@ from vision_rc.vision import (
     to_gray,
 )
 from vision_rc.vision.board import BoardSpec, estimate_board_pose
-from vision_rc.vision.cli import main as detect_main
 
 # ../shared next to the checkout (this file is one level deeper than tests/)
 DATA = Path(__file__).resolve().parents[2].parent / "shared" / "testdata" / "aruco-real"

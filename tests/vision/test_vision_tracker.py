@@ -254,8 +254,8 @@ def test_resolve_flip_rules(intrinsics):
     assert resolve_flip(cands[:1]).decided_by == "single"
 
 
-@pytest.mark.skipif(importlib.util.find_spec("vision_rc.calib") is None,
-                    reason="vision_rc.calib (the cell's calib loader) is not in this build")
+@pytest.mark.skipif(importlib.util.find_spec("vision_rc.config.calib") is None,
+                    reason="vision_rc.config.calib (the cell's calib loader) is not in this build")
 def test_config_from_a_calib_directory(tmp_path):
     for name in ("marker.yaml", "camera_info.yaml"):
         (tmp_path / name).write_text((CALIB / name).read_text())

@@ -2,7 +2,7 @@
 
 A service module has ``main(argv) -> int`` (parses arguments, loads the launch file) and
 ``run(launch, transport, stop, **options) -> int`` (the logic, driven by any
-:class:`~vision_rc.transport.Transport`). :func:`serve` connects the two: it installs
+:class:`~vision_rc.wire.transport.Transport`). :func:`serve` connects the two: it installs
 SIGINT/SIGTERM handlers that set ``stop``, opens the zenoh session as a context manager
 and returns the exit code (0 on a clean stop, 2 for bad configuration, 1 for a fault).
 """
@@ -19,8 +19,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from vision_rc.errors import ConfigError, FaultError
-from vision_rc.services.config import (
+from vision_rc.config.launch import (
     CONSUMERS,
     DEFAULT_LAUNCH_FILE,
     LaunchFile,
@@ -28,7 +27,8 @@ from vision_rc.services.config import (
     load_launch_file,
     with_cli_overrides,
 )
-from vision_rc.transport import AliveSet, Publisher, Transport, TransportConfig, ZenohTransport
+from vision_rc.errors import ConfigError, FaultError
+from vision_rc.wire.transport import AliveSet, Publisher, Transport, TransportConfig, ZenohTransport
 
 __all__ = ["ServiceContext", "base_parser", "configure_logging", "serve", "wait_for_consumers"]
 

@@ -15,7 +15,7 @@ The learning loop of the paper's Scenario B (Fig. 22) around :mod:`vision_rc.cor
   False``) or one that never came is left out, never a zero error; bad input (does not
   decode, wrong stamp, repeated, out of range, late) is refused and counted by reason.
 
-Safety (the launch file's ``[rc]`` fields, :class:`~vision_rc.services.config.RcSafety`):
+Safety (the launch file's ``[rc]`` fields, :class:`~vision_rc.config.launch.RcSafety`):
 
 - every control point handed out stays within ``max_deviation_m`` / ``max_deviation_deg``
   of its nominal value (:class:`~vision_rc.core.DeviationLimit`; a bounded point is
@@ -72,15 +72,15 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from vision_rc import messages as msg
+from vision_rc.config.launch import LaunchFile, RcSafety
+from vision_rc.config.learned import LearnedControlPoints, load_learned, save_learned
 from vision_rc.core import BSplineGenerator, BSplineRC, DeviationLimit, DivergenceGuard, StepEvent
 from vision_rc.core.bspline import fir_coefficients
 from vision_rc.errors import ConfigError, DecodeError, UnreachableError
-from vision_rc.learned import LearnedControlPoints, load_learned, save_learned
 from vision_rc.services.base import base_parser, serve, wait_for_consumers
-from vision_rc.services.config import LaunchFile, RcSafety
 from vision_rc.transforms import invert
-from vision_rc.transport import Transport
+from vision_rc.wire import messages as msg
+from vision_rc.wire.transport import Transport
 
 __all__ = ["OutlierGate", "SetpointLimits", "WorkspaceRC", "main", "run"]
 

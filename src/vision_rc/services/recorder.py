@@ -6,7 +6,7 @@ flushes a chunk at least every ``flush_s`` (0.5 s) of wall time, or sooner when 
 reaches ``chunk_size``, so a SIGKILL loses at most about a second and ``vision-rc log
 recover`` salvages the rest; SIGINT/SIGTERM drain what has arrived and finish the file
 (summary, indexes). The payloads are written exactly as received from zenoh -- the
-recorder never decodes or re-encodes; schemas come from :mod:`vision_rc.messages`.
+recorder never decodes or re-encodes; schemas come from :mod:`vision_rc.wire.messages`.
 
 Log times are wall-clock nanoseconds at arrival (what ``vision-rc play`` replays); the
 simulation time is inside each message.
@@ -27,10 +27,10 @@ from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
 from vision_rc import __version__
-from vision_rc.messages import TOPICS, schema_data
+from vision_rc.config.launch import LaunchFile
 from vision_rc.services.base import base_parser, serve
-from vision_rc.services.config import LaunchFile
-from vision_rc.transport import Mailbox, Transport
+from vision_rc.wire.messages import TOPICS, schema_data
+from vision_rc.wire.transport import Mailbox, Transport
 
 __all__ = ["McapRecorder", "main", "run"]
 

@@ -52,13 +52,13 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from vision_rc import messages as msg
+from vision_rc.config.launch import LaunchFile, Schedule, Task
 from vision_rc.core.bspline import periodic_control_points, sample_periodic
 from vision_rc.errors import DecodeError, FaultError
 from vision_rc.services.base import base_parser, serve, wait_for_consumers
-from vision_rc.services.config import LaunchFile, Schedule, Task
 from vision_rc.transforms import invert, pose_error
-from vision_rc.transport import Transport
+from vision_rc.wire import messages as msg
+from vision_rc.wire.transport import Transport
 
 __all__ = ["SimService", "desired_task_path", "main", "run"]
 

@@ -5,7 +5,7 @@ Reads ``camera/rgb`` and ``camera/depth`` (paired by time stamp); writes
 ``tracker/pose`` (accepted poses, base frame) and ``tracker/error`` (one per via-point
 frame: the 6-D error, or a refusal with its reason -- the rc leaves refusals out).
 
-Frames at via-point instants (the :class:`~vision_rc.services.config.Schedule` says
+Frames at via-point instants (the :class:`~vision_rc.config.launch.Schedule` says
 which stamps those are) go through a FIFO and every one is measured, by a tracker of
 their own, in order: their errors are a function of the frames alone, run after run.
 Free-running frames go through a ring of one (only the latest is measured, by a second
@@ -31,11 +31,11 @@ from typing import Any
 
 import numpy as np
 
-from vision_rc import messages as msg
+from vision_rc.config.launch import LaunchFile
 from vision_rc.errors import DecodeError
 from vision_rc.services.base import base_parser, serve, wait_for_consumers
-from vision_rc.services.config import LaunchFile
-from vision_rc.transport import Mailbox, Transport
+from vision_rc.wire import messages as msg
+from vision_rc.wire.transport import Mailbox, Transport
 
 __all__ = ["FramePairer", "TrackerService", "injected_outlier", "main", "run"]
 
@@ -44,7 +44,7 @@ log = logging.getLogger(__name__)
 
 def tracker_config(launch: LaunchFile) -> Any:
     """The tracker's beliefs, from the files the cell config names."""
-    from vision_rc.calib import load_transform
+    from vision_rc.config.calib import load_transform
     from vision_rc.vision.intrinsics import CameraIntrinsics
     from vision_rc.vision.markers import MarkerSpec
     from vision_rc.vision.tracker import TrackerConfig

@@ -46,7 +46,7 @@ import pybullet as pb
 import yaml
 from numpy.typing import ArrayLike, NDArray
 
-from vision_rc.calib import CellConfig, SimTruth, load_sim_truth, load_transform
+from vision_rc.config.calib import CellConfig, SimTruth, load_sim_truth, load_transform
 from vision_rc.errors import ConfigError, FaultError, ShapeError, VisionRCError
 from vision_rc.kinematics import RobotModel
 from vision_rc.sim.drive import JointDrives, drive_gains

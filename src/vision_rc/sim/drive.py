@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from vision_rc.calib import DriveConfig
+from vision_rc.config.calib import DriveConfig
 from vision_rc.errors import ConfigError
 
 __all__ = ["DriveGains", "JointDrives", "drive_gains"]

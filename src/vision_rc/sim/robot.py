@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from vision_rc.calib import JointPlacementConfig, PayloadConfig
+from vision_rc.config.calib import JointPlacementConfig, PayloadConfig
 from vision_rc.errors import ConfigError
 
 __all__ = ["JointPlacementError", "TrueRobot", "write_true_urdf"]

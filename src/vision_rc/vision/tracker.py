@@ -168,7 +168,7 @@ class TrackerConfig:
     def from_calib(cls, calib_dir: str | Path, **overrides: Any) -> TrackerConfig:
         """Read ``marker.yaml``, ``camera_info.yaml``, ``base_T_camera.yaml`` and
         ``flange_T_marker.yaml`` from a calib/ directory (the nominal beliefs)."""
-        from vision_rc.calib import load_transform
+        from vision_rc.config.calib import load_transform
 
         d = Path(calib_dir)
         kwargs: dict[str, Any] = {

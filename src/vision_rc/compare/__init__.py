@@ -1,11 +1,11 @@
-"""Benchmarks beside the core: the paper's section III-C servo comparison.
+"""The paper's section III-C comparison of repetitive controllers on one servo drive.
 
 ``vision-rc bench servo`` runs the B-spline RC of :mod:`vision_rc.core` (Kp = 0.5 and 1),
 a plug-in RC at the sampling rate and the particle-swarm repetitive spline compensator
 on one simulated servo drive, and prints/plots the error decay and the compute time.
 """
 
-from vision_rc.bench.comparison import (
+from vision_rc.compare.comparison import (
     CONTROLLERS,
     BenchResult,
     BSplineRCAdapter,
@@ -15,10 +15,10 @@ from vision_rc.bench.comparison import (
     run_controller,
     run_servo_bench,
 )
-from vision_rc.bench.plugin_rc import PluginRC, PluginRCDesign, design_plugin_rc, plugin_stability
-from vision_rc.bench.pso_rc import PSOParameters, PSORepetitiveSplineCompensator
-from vision_rc.bench.scenario import ServoScenario, paper_scenario
-from vision_rc.bench.servo import DCMotor, DriveTuning, LiftedServo, ServoDrive, maxon_re25_118743
+from vision_rc.compare.paper_setup import ServoScenario, paper_scenario
+from vision_rc.compare.plugin_rc import PluginRC, PluginRCDesign, design_plugin_rc, plugin_stability
+from vision_rc.compare.pso_rc import PSOParameters, PSORepetitiveSplineCompensator
+from vision_rc.plants.servo import DCMotor, DriveTuning, LiftedServo, ServoDrive, maxon_re25_118743
 
 __all__ = [
     "CONTROLLERS",

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vision_rc.bench.comparison import BenchResult
+from vision_rc.compare.comparison import BenchResult
 
 __all__ = ["plot_bench"]
 

@@ -28,8 +28,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from vision_rc import messages as msg
 from vision_rc.errors import DecodeError
+from vision_rc.wire import messages as msg
 
 __all__ = ["RunLog", "Scorer", "main", "read_run", "summary", "write_report"]
 
@@ -135,7 +135,7 @@ def read_run(path: str | Path) -> RunLog:
     from mcap.exceptions import McapError
     from mcap.reader import make_reader
 
-    from vision_rc.logtools import CHUNK_ERRORS, damage_error
+    from vision_rc.apps.logtools import CHUNK_ERRORS, damage_error
 
     p = Path(path)
     meta: dict[str, Any] = {}
@@ -200,7 +200,7 @@ def summary(run: RunLog, max_cycles: int | None = None) -> dict[str, Any]:
 
 
 def _schedule(meta: dict[str, Any]) -> Any:
-    from vision_rc.services.config import Schedule
+    from vision_rc.config.launch import Schedule
 
     N = round(float(meta["T"]) / float(meta["Ts"]))
     return Schedule(int(meta["n"]), N, int(meta["degree"]), int(meta["lead_in_knots"]),

@@ -15,15 +15,15 @@ __all__ = ["COMMANDS", "main"]
 
 #: subcommand -> (module with ``main(argv) -> int``, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "demo": ("vision_rc.demo", "the main job: the multi-process workspace demo (or --core)"),
-    "run": ("vision_rc.runner", "one in-process RC run on the simulated cell (--space joint)"),
-    "detect": ("vision_rc.vision.cli", "detect ArUco markers in images, print JSON"),
-    "bench": ("vision_rc.bench.cli", "benchmarks (servo: the paper's section III-C)"),
-    "launch": ("vision_rc.launch", "start a process set from a launch file"),
-    "service": ("vision_rc.services.cli", "run one service (sim, tracker, rc, recorder)"),
-    "play": ("vision_rc.play", "republish an MCAP log on zenoh"),
-    "report": ("vision_rc.report", "MCAP log -> summary.json and report.png"),
-    "log": ("vision_rc.logtools", "MCAP log tools (recover)"),
+    "demo": ("vision_rc.apps.demo", "the main job: the multi-process workspace demo (or --core)"),
+    "run": ("vision_rc.apps.run", "one in-process RC run on the simulated cell (--space joint)"),
+    "detect": ("vision_rc.apps.detect", "detect ArUco markers in images, print JSON"),
+    "bench": ("vision_rc.apps.bench", "benchmarks (servo: the paper's section III-C)"),
+    "launch": ("vision_rc.apps.launch", "start a process set from a launch file"),
+    "service": ("vision_rc.apps.service", "run one service (sim, tracker, rc, recorder)"),
+    "play": ("vision_rc.apps.play", "republish an MCAP log on zenoh"),
+    "report": ("vision_rc.apps.report", "MCAP log -> summary.json and report.png"),
+    "log": ("vision_rc.apps.logtools", "MCAP log tools (recover)"),
 }
 
 

@@ -96,7 +96,7 @@ __all__ = [
     "topic_of",
 ]
 
-DEFAULT_CELL: Final = "cell0"
+DEFAULT_CELL_NAME: Final = "cell0"
 KEY_ROOT: Final = "vrc"
 #: image sides beyond this are refused (no camera of this cell is that large)
 MAX_IMAGE_SIDE: Final = 8192

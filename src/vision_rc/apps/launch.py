@@ -11,7 +11,7 @@ If a required service dies, the rest are stopped and launch exits 1, naming it a
 printing its last log lines; a service marked ``restartable = true`` in the launch file is
 restarted instead (at most 3 times, each with a new log; a restarted recorder writes
 ``run.restart<k>.mcap`` so the crashed log is kept). A dead recorder's log is salvaged
-into ``DIR/run.recovered.mcap`` (:func:`vision_rc.logtools.recover`) and launch says how
+into ``DIR/run.recovered.mcap`` (:func:`vision_rc.apps.logtools.recover`) and launch says how
 much of it is whole. The launcher's own zenoh session joins the cell like any other peer
 (it is started first, so it normally holds the entry endpoint).
 
@@ -39,21 +39,21 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-from vision_rc import messages as msg
-from vision_rc.errors import ConfigError, DecodeError
-from vision_rc.report import Scorer, read_run, row, summary, table, write_report
-from vision_rc.services.config import (
+from vision_rc.apps.report import Scorer, read_run, row, summary, table, write_report
+from vision_rc.config.launch import (
     STOP_ORDER,
     LaunchFile,
     ServiceSpec,
     load_launch_file,
     with_cli_overrides,
 )
-from vision_rc.transport import ZenohTransport
+from vision_rc.errors import ConfigError, DecodeError
+from vision_rc.wire import messages as msg
+from vision_rc.wire.transport import ZenohTransport
 
 __all__ = ["Child", "main"]
 
-log = logging.getLogger("vision_rc.launch")
+log = logging.getLogger("vision_rc.apps.launch")
 
 #: seconds a service gets to exit after SIGINT before it is killed
 STOP_GRACE_S = 30.0
@@ -115,7 +115,7 @@ class Child:
 
 def _service_argv(launch: LaunchFile, spec: ServiceSpec, out: Path,
                   overrides: list[str], mcap_name: str = "run.mcap") -> list[str]:
-    argv = [sys.executable, "-m", "vision_rc.cli", "service", spec.name, "--launch-file",
+    argv = [sys.executable, "-m", "vision_rc.apps.cli", "service", spec.name, "--launch-file",
             str(launch.path), *overrides, *spec.args]
     if spec.name == "recorder":
         argv += ["--out", str(out / mcap_name)]
@@ -333,7 +333,7 @@ def _join_parts(out: Path, recorder: Child) -> int:
     """A restarted recorder left the run in parts: the salvage of each crashed file and
     the last, finished one. Join them into ``run.mcap`` (the first crashed file is kept as
     ``run.crashed.mcap``) so the summary and report cover the whole run."""
-    from vision_rc.logtools import merge
+    from vision_rc.apps.logtools import merge
 
     restarts = recorder.extra["restarts"]
     first = out / "run.mcap"
@@ -370,7 +370,7 @@ def _mcap_out(child: Child) -> Path | None:
 
 def _salvage(child: Child) -> None:
     """Recover what is whole of a dead recorder's log next to it, and say how much."""
-    from vision_rc.logtools import recover
+    from vision_rc.apps.logtools import recover
 
     src = _mcap_out(child)
     if src is None or not src.is_file():

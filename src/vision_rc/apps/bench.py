@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from vision_rc.bench.comparison import CONTROLLERS, BenchResult, run_servo_bench
-from vision_rc.bench.pso_rc import PSOParameters
+from vision_rc.compare.comparison import CONTROLLERS, BenchResult, run_servo_bench
+from vision_rc.compare.pso_rc import PSOParameters
 from vision_rc.errors import ConfigError
 
 __all__ = ["check_claims", "format_table", "main"]
@@ -166,7 +166,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.json.write_text(json.dumps(result.to_json(), indent=1))
         print(f"wrote {args.json}")
     if args.plot is not None:
-        from vision_rc.bench.plot import plot_bench
+        from vision_rc.compare.plot import plot_bench
 
         print(f"wrote {plot_bench(result, args.plot)}")
     return 0

@@ -8,7 +8,7 @@ field and what would be right -- so a broken calibration is refused before any p
 starts, not found one service at a time. :func:`check_launch_file` does the same for a
 launch file (``services/cell.toml``) with its overrides applied.
 
-:func:`check_kp` (from :mod:`vision_rc.calib`) checks a learning gain against a robot's
+:func:`check_kp` (from :mod:`vision_rc.config.calib`) checks a learning gain against a robot's
 recorded loop: the :func:`~vision_rc.core.rc.stability_report` of two or more cycles run
 on it. Without one the cell file only knows the nominal range ``0 < kp < 2`` (an ideal
 loop ``H G = 1``); a new robot's lag or resonance lowers the bound, and only its
@@ -16,10 +16,10 @@ recorded cycles say by how much.
 
 Command line (exit 0 when everything passes, 2 with the problems on stderr)::
 
-    python -m vision_rc.preflight services/cell.toml            # launch file
-    python -m vision_rc.preflight calib/cell.toml --truth       # cell file + sim truth
-    python -m vision_rc.preflight calib/cell.toml --kp-max 1.3  # kp against a measured bound
-    python -m vision_rc.preflight calib/cell.toml --stability robot-stability.json
+    python -m vision_rc.apps.preflight services/cell.toml            # launch file
+    python -m vision_rc.apps.preflight calib/cell.toml --truth       # cell file + sim truth
+    python -m vision_rc.apps.preflight calib/cell.toml --kp-max 1.3  # kp against a measured bound
+    python -m vision_rc.apps.preflight calib/cell.toml --stability robot-stability.json
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from vision_rc.calib import (
+from vision_rc.config.calib import (
     CellConfig,
     check_kp,
     load_cell_config,
@@ -125,7 +125,7 @@ def check_cell(cell: str | Path | CellConfig, *, truth: bool = False) -> CellCon
 
 def check_launch_file(path: str | Path, *, truth: bool = False) -> CellConfig:
     """:func:`check_cell` on a launch file's cell config with its overrides applied."""
-    from vision_rc.services.config import load_launch_file
+    from vision_rc.config.launch import load_launch_file
 
     launch = load_launch_file(path)
     validate_cell_config(launch.cell_config, f"{launch.path} (with its overrides of "
@@ -142,7 +142,7 @@ def _is_launch_file(path: Path) -> bool:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m vision_rc.preflight",
+    parser = argparse.ArgumentParser(prog="python -m vision_rc.apps.preflight",
                                      description=__doc__.split("\n\n")[0] if __doc__ else None)
     parser.add_argument("files", nargs="+", type=Path,
                         help="cell files (calib/cell.toml) or launch files (services/cell.toml)")
@@ -151,7 +151,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="the robot's measured kp_max (stability_report); kp must be below")
     parser.add_argument("--stability", type=Path, metavar="REPORT.json",
                         help="the robot's recorded stability report "
-                             "(vision_rc.calib.save_stability_report); kp must be inside it")
+                             "(vision_rc.config.calib.save_stability_report); kp must be inside it")
     args = parser.parse_args(argv)
     failed = False
     for path in args.files:

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vision_rc.bench.comparison import BSplineRCAdapter, PluginRCAdapter, run_controller
-from vision_rc.bench.plugin_rc import PluginRC, PluginRCDesign, design_plugin_rc, plugin_stability
-from vision_rc.bench.scenario import ServoScenario, paper_scenario
+from vision_rc.compare.comparison import BSplineRCAdapter, PluginRCAdapter, run_controller
+from vision_rc.compare.paper_setup import ServoScenario, paper_scenario
+from vision_rc.compare.plugin_rc import PluginRC, PluginRCDesign, design_plugin_rc, plugin_stability
 from vision_rc.errors import ConfigError
 
 

@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vision_rc.core import BSplineGenerator, BSplineRC, sample_periodic, stability_report
-from vision_rc.plants import LaggedPlant, LaggedPlantConfig
+from vision_rc.plants.lagged import LaggedPlant, LaggedPlantConfig
 
 __all__ = ["LagDemoConfig", "closed_yz_path", "run_lag_demo"]
 

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vision_rc.bench.cli import check_claims, main
-from vision_rc.bench.comparison import CONTROLLERS, BenchResult, run_servo_bench
+from vision_rc.apps.bench import check_claims, main
+from vision_rc.compare.comparison import CONTROLLERS, BenchResult, run_servo_bench
 
 ITERATIONS = 12
 

@@ -22,10 +22,15 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from vision_rc.calib import CellConfig, load_cell_config, load_transform, validate_cell_config
+from vision_rc.config.calib import (
+    CellConfig,
+    load_cell_config,
+    load_transform,
+    validate_cell_config,
+)
 from vision_rc.errors import ConfigError
-from vision_rc.messages import DEFAULT_CELL
-from vision_rc.transport import DEFAULT_ENTRY, TransportConfig
+from vision_rc.wire.messages import DEFAULT_CELL_NAME
+from vision_rc.wire.transport import DEFAULT_ENTRY, TransportConfig
 
 __all__ = [
     "SERVICE_NAMES",
@@ -245,7 +250,7 @@ class LaunchFile:
         return Schedule(cfg.n, cfg.N, cfg.degree, lead, round(cfg.Ts * 1e9), warm)
 
     def task(self) -> Task:
-        from vision_rc.scenario import base_targets, fig15_via_points
+        from vision_rc.task.path import base_targets, fig15_via_points
 
         cfg = self.cell_config
         vias = fig15_via_points(cfg.n, self.scale)
@@ -435,7 +440,7 @@ def load_launch_file(path: str | Path = DEFAULT_LAUNCH_FILE) -> LaunchFile:
     faults = _faults(table("faults"), f"{where} [faults]", number)
     lf = LaunchFile(
         path=p,
-        cell=_get(cell_t, "name", (str,), f"{where} [cell]", DEFAULT_CELL),
+        cell=_get(cell_t, "name", (str,), f"{where} [cell]", DEFAULT_CELL_NAME),
         entry=_get(cell_t, "entry", (str,), f"{where} [cell]", DEFAULT_ENTRY),
         zenoh_config=zpath,
         cell_config=cfg,

@@ -18,10 +18,10 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from vision_rc import messages as msg
+from vision_rc.apps.logtools import CHUNK_ERRORS, damage_error
 from vision_rc.errors import ConfigError, DecodeError
-from vision_rc.logtools import CHUNK_ERRORS, damage_error
-from vision_rc.transport import DEFAULT_ENTRY, TransportConfig, ZenohTransport
+from vision_rc.wire import messages as msg
+from vision_rc.wire.transport import DEFAULT_ENTRY, TransportConfig, ZenohTransport
 
 __all__ = ["main", "play"]
 
@@ -65,7 +65,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--rate", type=float, default=1.0,
                         help="playback speed (1 = recorded timing, 0 = as fast as possible)")
     parser.add_argument("--topics", nargs="+", help="only these channels (e.g. camera/rgb)")
-    parser.add_argument("--cell", default=msg.DEFAULT_CELL)
+    parser.add_argument("--cell", default=msg.DEFAULT_CELL_NAME)
     parser.add_argument("--entry", default=DEFAULT_ENTRY)
     parser.add_argument("--zenoh-config", type=Path)
     parser.add_argument("--wait-for", nargs="+", default=[],

@@ -42,12 +42,13 @@ import numpy as np
 import yaml
 from numpy.typing import NDArray
 
+from vision_rc.config.paths import DEFAULT_CELL_FILE
 from vision_rc.core.rc import StabilityReport
 from vision_rc.errors import ConfigError
 from vision_rc.transforms import pos_quat_from_transform, transform_from_pos_quat
 
 __all__ = [
-    "DEFAULT_CELL",
+    "DEFAULT_CELL_FILE",
     "KP_NOMINAL_MAX",
     "CellConfig",
     "DriveConfig",
@@ -69,8 +70,6 @@ __all__ = [
     "validate_cell_config",
 ]
 
-#: the default cell configuration, ``calib/cell.toml`` of the checkout
-DEFAULT_CELL = Path(__file__).resolve().parents[2] / "calib" / "cell.toml"
 
 _QUAT_NORM_TOL = 1e-6
 _TRANSFORM_FIELDS = ("parent", "child", "translation_m", "quaternion_xyzw")
@@ -340,7 +339,8 @@ def validate_cell_config(cfg: CellConfig, where: str | None = None) -> None:
             f"{w}: [rc] kp = {cfg.kp} is outside the nominal stable range 0 < kp < "
             f"{KP_NOMINAL_MAX:g} (eq. 19 with H G = 1); kp = 1 converges in one cycle on an "
             "ideal loop. A robot's own bound comes from its recorded cycles: name its saved "
-            "stability report in [rc] stability_report (vision_rc.calib.save_stability_report)")
+            "stability report in [rc] stability_report "
+            "(vision_rc.config.calib.save_stability_report)")
     if cfg.mode not in {"lockstep", "realtime"}:
         raise ConfigError(f"{w}: [sim] mode must be 'lockstep' or 'realtime', got {cfg.mode!r}")
     if not (math.isfinite(cfg.camera_rate_hz) and 0 <= cfg.camera_rate_hz <= _CAMERA_RATE_MAX_HZ):
@@ -367,7 +367,7 @@ def validate_cell_config(cfg: CellConfig, where: str | None = None) -> None:
         check_kp(cfg.kp, recorded.report, f"{w} [rc] kp (against {cfg.stability_report})")
 
 
-def load_cell_config(path: str | Path = DEFAULT_CELL) -> CellConfig:
+def load_cell_config(path: str | Path = DEFAULT_CELL_FILE) -> CellConfig:
     """Load and validate a cell TOML file (checks: :func:`validate_cell_config`)."""
     p = Path(path).resolve()
     try:

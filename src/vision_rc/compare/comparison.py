@@ -22,9 +22,9 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from vision_rc.bench.plugin_rc import PluginRC, PluginRCDesign, design_plugin_rc
-from vision_rc.bench.pso_rc import PSOParameters, PSORepetitiveSplineCompensator
-from vision_rc.bench.scenario import ServoScenario
+from vision_rc.compare.paper_setup import ServoScenario
+from vision_rc.compare.plugin_rc import PluginRC, PluginRCDesign, design_plugin_rc
+from vision_rc.compare.pso_rc import PSOParameters, PSORepetitiveSplineCompensator
 from vision_rc.core import BSplineGenerator, BSplineRC, stability_report
 from vision_rc.errors import ConfigError
 
@@ -347,7 +347,7 @@ def run_servo_bench(iterations: int = 100, seed: int = 0,
     shared; the minimum is the run least disturbed), all repeats are kept in
     :attr:`BenchResult.timings`.
     """
-    from vision_rc.bench.scenario import paper_scenario
+    from vision_rc.compare.paper_setup import paper_scenario
 
     if repeats < 1:
         raise ConfigError(f"repeats must be >= 1, got {repeats}")

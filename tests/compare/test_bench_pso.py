@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vision_rc.bench.comparison import PSOAdapter, run_controller
-from vision_rc.bench.pso_rc import PSOParameters, PSORepetitiveSplineCompensator
-from vision_rc.bench.scenario import paper_scenario
+from vision_rc.compare.comparison import PSOAdapter, run_controller
+from vision_rc.compare.paper_setup import paper_scenario
+from vision_rc.compare.pso_rc import PSOParameters, PSORepetitiveSplineCompensator
 from vision_rc.errors import ConfigError
 
 

@@ -18,10 +18,10 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from vision_rc.config.paths import CHECKOUT_LAUNCH_FILE
+
 __all__ = ["main"]
 
-#: services/cell.toml of a source checkout (the package lives in src/vision_rc/)
-_CHECKOUT_LAUNCH_FILE = Path(__file__).resolve().parents[2] / "services" / "cell.toml"
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -41,7 +41,7 @@ def _stamp() -> str:
 
 
 def _run_core(args: argparse.Namespace, rest: list[str]) -> int:
-    from vision_rc.lagdemo import LagDemoConfig, run_lag_demo, write_summary
+    from vision_rc.apps.lagdemo import LagDemoConfig, run_lag_demo, write_summary
 
     extra = argparse.ArgumentParser(prog="vision-rc demo --core")
     extra.add_argument("--cycles", type=int, default=8)
@@ -62,12 +62,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     if launch_file is None:
         launch_file = Path("services/cell.toml")
         if not launch_file.is_file():
-            launch_file = _CHECKOUT_LAUNCH_FILE
+            launch_file = CHECKOUT_LAUNCH_FILE
     if not launch_file.is_file():
         print(f"vision-rc demo: no launch file at {launch_file}; run from the repository root "
               "or pass --launch-file services/cell.toml")
         return 2
     out = args.out or Path("runs") / f"workspace-{_stamp()}"
-    from vision_rc import launch
+    from vision_rc.apps import launch
 
     return launch.main([str(launch_file), "--out", str(out), *rest])

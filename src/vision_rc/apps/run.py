@@ -1,7 +1,7 @@
 """``vision-rc run``: one in-process RC run on the simulated cell (paper Scenario A).
 
 ``vision-rc run --space joint --cycles K [--seed S] [--summary PATH]``: the Fig. 15 path
-(:mod:`vision_rc.scenario`) asked in the base frame through the nominal calibration,
+(:mod:`vision_rc.task.path`) asked in the base frame through the nominal calibration,
 mapped to joint via-points by IK on the nominal model, interpolated by the core's
 periodic B-spline; the core's :class:`~vision_rc.core.bspline.BSplineGenerator` streams
 the reference at ``Ts`` into the cell, and :class:`~vision_rc.core.rc.BSplineRC` learns
@@ -37,12 +37,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from vision_rc.calib import DEFAULT_CELL, CellConfig, load_cell_config, load_transform
+from vision_rc.config.calib import DEFAULT_CELL_FILE, CellConfig, load_cell_config, load_transform
 from vision_rc.core.bspline import BSplineGenerator, knot_delay, sample_periodic
 from vision_rc.core.rc import BSplineRC, stability_report
 from vision_rc.errors import ConfigError, VisionRCError
 from vision_rc.kinematics import RobotModel, solve_path
-from vision_rc.scenario import base_targets, fig15_via_points, flange_targets
+from vision_rc.task.path import base_targets, fig15_via_points, flange_targets
 
 __all__ = ["JointRunResult", "joint_via_points", "main", "run_joint"]
 
@@ -259,7 +259,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--cycles", type=int, default=8)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--summary", type=Path, default=None, help="write summary.json here")
-    parser.add_argument("--config", type=Path, default=DEFAULT_CELL, help="cell TOML file")
+    parser.add_argument("--config", type=Path, default=DEFAULT_CELL_FILE, help="cell TOML file")
     parser.add_argument("--n", type=int, default=None, help="via-points (default: cell file)")
     parser.add_argument("--T", type=float, default=None, help="knot span, s (default: cell file)")
     parser.add_argument("--kp", type=float, default=None)

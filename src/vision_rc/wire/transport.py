@@ -39,8 +39,8 @@ from pathlib import Path
 from typing import Any, Generic, Protocol, TypeVar
 
 from vision_rc.errors import ConfigError
-from vision_rc.messages import (
-    DEFAULT_CELL,
+from vision_rc.wire.messages import (
+    DEFAULT_CELL_NAME,
     KEY_ROOT,
     TOPICS,
     alive_key,
@@ -83,7 +83,7 @@ class TransportConfig:
     (several hosts); ``entry`` is then ignored.
     """
 
-    cell: str = DEFAULT_CELL
+    cell: str = DEFAULT_CELL_NAME
     entry: str = DEFAULT_ENTRY
     zenoh_config: Path | None = None
     lease_ms: int = DEFAULT_LEASE_MS
@@ -288,7 +288,7 @@ class _Deadline:
 
 
 class Transport(Protocol):
-    """What a service sees of the network (names are channel names of vision_rc.messages)."""
+    """What a service sees of the network (names are channel names of vision_rc.wire.messages)."""
 
     cell: str
 
@@ -461,7 +461,7 @@ class MemoryBus:
     reliable, which is what zenoh gives between two peers on one link.
     """
 
-    def __init__(self, cell: str = DEFAULT_CELL) -> None:
+    def __init__(self, cell: str = DEFAULT_CELL_NAME) -> None:
         self.cell = cell
         self._lock = threading.RLock()
         self._subs: dict[str, list[Callable[[bytes], None]]] = {name: [] for name in TOPICS}

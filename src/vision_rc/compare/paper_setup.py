@@ -26,9 +26,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from vision_rc.bench.servo import LiftedServo, ServoDrive
 from vision_rc.core import knot_delay, periodic_control_points, sample_periodic
 from vision_rc.errors import ConfigError
+from vision_rc.plants.servo import LiftedServo, ServoDrive
 
 __all__ = ["ServoScenario", "paper_scenario"]
 

@@ -30,8 +30,8 @@ import numpy as np
 import scipy.signal
 from numpy.typing import ArrayLike, NDArray
 
-from vision_rc.bench.servo import ServoDrive
 from vision_rc.errors import ConfigError, ShapeError
+from vision_rc.plants.servo import ServoDrive
 
 __all__ = ["PluginRC", "PluginRCDesign", "design_plugin_rc", "plugin_stability"]
 

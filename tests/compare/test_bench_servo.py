@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vision_rc.bench.scenario import paper_scenario
-from vision_rc.bench.servo import DCMotor, DriveTuning, ServoDrive, maxon_re25_118743
+from vision_rc.compare.paper_setup import paper_scenario
 from vision_rc.errors import ConfigError, ShapeError
+from vision_rc.plants.servo import DCMotor, DriveTuning, ServoDrive, maxon_re25_118743
 
 
 @pytest.fixture(scope="module")
