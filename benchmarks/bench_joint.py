@@ -19,7 +19,8 @@ import pinocchio as pin
 import pybullet as pb
 
 from vision_rc.apps.run import joint_via_points, run_joint
-from vision_rc.config.calib import load_cell_config, load_transform
+from vision_rc.config.calib import load_transform
+from vision_rc.config.cell import load_cell_config
 from vision_rc.core.bspline import BSplineGenerator, periodic_control_points, sample_periodic
 from vision_rc.kinematics import RobotModel, StreamingIK
 from vision_rc.sim import Cell

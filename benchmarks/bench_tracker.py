@@ -371,7 +371,7 @@ def _reference_noise(noise: CameraNoise, rgb: np.ndarray, depth: np.ndarray,
 def camera_table(repeats: int) -> None:
     """Where RGBDCamera.render's time goes on the cell (robot at home), and the noise
     statistics of the camera's noise code against the previous one."""
-    from vision_rc.config import calib
+    from vision_rc.config import cell as calib
     from vision_rc.sim.cell import Cell
 
     def best(fn) -> tuple[float, float]:

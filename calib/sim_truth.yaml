@@ -5,7 +5,7 @@
 # joint_placement: every revolute joint origin of the true URDF moves by position_m in a
 #   random direction and turns by rotation_rad about a random axis (drawn from seed).
 # payload: a rigid body on the flange of the true robot only (a 3 kg hand), flange frame.
-# drive: the robot's own controller and drive train (vision_rc.config.calib.DriveConfig):
+# drive: the robot's own controller and drive train (vision_rc.sim.truth.DriveConfig):
 #   PID on the motor-side position, bandwidth_hz closed-loop bandwidth, no gravity
 #   compensation, integral_time_s 0 = PD; reflected motor inertia; elastic transmission
 #   at transmission_hz that the motor-side encoders do not see; URDF torque limits.

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from vision_rc.apps.run import main, predicted_contraction, run_joint
-from vision_rc.config.calib import DEFAULT_CELL_FILE, load_cell_config
+from vision_rc.config.cell import DEFAULT_CELL_FILE, load_cell_config
 
 # short cycles through the same code: 20 via-points, 0.25 s knot span (5 s per cycle)
 SHORT = {"n": 20}

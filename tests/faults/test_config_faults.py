@@ -22,17 +22,17 @@ from hypothesis import strategies as st
 
 from vision_rc.apps.lagdemo import closed_yz_path
 from vision_rc.apps.preflight import check_cell, check_kp, check_launch_file, main
-from vision_rc.config.calib import (
+from vision_rc.config.calib import load_transform
+from vision_rc.config.cell import (
     DEFAULT_CELL_FILE,
     KP_NOMINAL_MAX,
     load_cell_config,
-    load_sim_truth,
-    load_transform,
     validate_cell_config,
 )
 from vision_rc.core import BSplineGenerator, BSplineRC, sample_periodic, stability_report
 from vision_rc.errors import ConfigError
 from vision_rc.plants.lagged import LaggedPlant, LaggedPlantConfig
+from vision_rc.sim.truth import load_sim_truth
 
 pytestmark = pytest.mark.faults
 
@@ -419,7 +419,7 @@ def test_the_cli_checks_a_kp_against_a_measured_bound(calib: Path, capsys) -> No
 
 def with_recorded_report(calib: Path, report, kp: str = "1.0") -> Path:
     """The cell file set up for the recorded robot (n = 30, T = 0.1 s) naming its report."""
-    from vision_rc.config.calib import save_stability_report
+    from vision_rc.config.stability import save_stability_report
 
     save_stability_report(calib / "robot-stability.json", report, degree=3, r=4, n=30,
                           T=0.1, kp=1.0, metadata={"plant": "lagged 6 Hz"})
@@ -432,7 +432,7 @@ def with_recorded_report(calib: Path, report, kp: str = "1.0") -> Path:
 
 
 def test_a_recorded_report_round_trips(tmp_path: Path, lagging_robot_report) -> None:
-    from vision_rc.config.calib import load_stability_report, save_stability_report
+    from vision_rc.config.stability import load_stability_report, save_stability_report
 
     save_stability_report(tmp_path / "s.json", lagging_robot_report, degree=3, r=4, n=30,
                           T=0.1, kp=1.0)
@@ -479,7 +479,7 @@ def test_a_broken_recorded_report_is_refused(calib: Path, lagging_robot_report, 
 
 def test_the_cli_checks_a_kp_against_a_recorded_report(calib: Path, lagging_robot_report,
                                                        capsys) -> None:
-    from vision_rc.config.calib import save_stability_report
+    from vision_rc.config.stability import save_stability_report
 
     report = calib.parent / "robot.json"
     save_stability_report(report, lagging_robot_report, degree=3, r=4, n=30, T=0.1, kp=1.0)

@@ -9,7 +9,7 @@ import pybullet as pb
 import pybullet_data
 import pytest
 
-from vision_rc.config.calib import load_cell_config
+from vision_rc.config.cell import load_cell_config
 from vision_rc.errors import ShapeError, UnreachableError
 from vision_rc.kinematics import IKOptions, RobotModel, StreamingIK, solve_ik, solve_path
 from vision_rc.transforms import invert, pose_error, transform_from_pos_quat

@@ -6,8 +6,9 @@ from pathlib import Path
 
 import pytest
 
-from vision_rc.config.launch import Schedule, load_launch_file
+from vision_rc.config.launch import load_launch_file
 from vision_rc.errors import ConfigError
+from vision_rc.task.schedule import Schedule
 
 ROOT = Path(__file__).resolve().parents[2]
 CELL = ROOT / "calib" / "cell.toml"

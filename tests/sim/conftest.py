@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from vision_rc.config.calib import DEFAULT_CELL_FILE, CellConfig, load_cell_config
+from vision_rc.config.cell import DEFAULT_CELL_FILE, CellConfig, load_cell_config
 
 CALIB = DEFAULT_CELL_FILE.parent
 

@@ -7,14 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vision_rc.config.calib import (
-    DEFAULT_CELL_FILE,
-    load_cell_config,
-    load_sim_truth,
-    load_transform,
-    save_transform,
-)
+from vision_rc.config.calib import load_transform, save_transform
+from vision_rc.config.cell import DEFAULT_CELL_FILE, load_cell_config
 from vision_rc.errors import ConfigError
+from vision_rc.sim.truth import load_sim_truth
 from vision_rc.task.path import base_targets, fig15_via_points
 from vision_rc.transforms import invert, pose_error, transform_from_pose_vector
 
@@ -93,7 +89,7 @@ def test_the_path_lies_in_the_task_yz_plane_in_front_of_the_robot() -> None:
 
 def test_via_sample_is_where_the_generator_reaches_the_via_point() -> None:
     from vision_rc.core.bspline import BSplineGenerator, periodic_control_points
-    from vision_rc.task.path import via_sample
+    from vision_rc.task.schedule import via_sample
 
     rng = np.random.default_rng(0)
     vias = rng.normal(size=(8, 2))

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vision_rc.config.calib import CellConfig, load_transform
+from vision_rc.config.calib import load_transform
+from vision_rc.config.cell import CellConfig
 from vision_rc.errors import FaultError
 from vision_rc.kinematics import RobotModel
 from vision_rc.sim import Cell, SetpointError

@@ -7,7 +7,7 @@ import cv2
 import numpy as np
 
 from vision_rc.apps.run import joint_via_points
-from vision_rc.config.calib import CellConfig
+from vision_rc.config.cell import CellConfig
 from vision_rc.sim import Cell
 from vision_rc.sim.camera import CameraNoise
 

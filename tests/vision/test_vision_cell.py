@@ -5,8 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+cell_config = pytest.importorskip("vision_rc.config.cell",
+                                  reason="the cell config loader is not in this build")
 calib = pytest.importorskip("vision_rc.config.calib",
-                            reason="the cell calib loader is not in this build")
+                            reason="the calib file loader is not in this build")
 cell_module = pytest.importorskip("vision_rc.sim.cell", reason="the cell is not in this build")
 
 from vision_rc.transforms import pose_error  # noqa: E402
@@ -14,11 +16,11 @@ from vision_rc.vision import Tracker, TrackerConfig  # noqa: E402
 
 
 def test_tracker_measures_the_cell_marker_against_truth():
-    cfg = calib.load_cell_config(calib.DEFAULT_CELL_FILE)
+    cfg = cell_config.load_cell_config(cell_config.DEFAULT_CELL_FILE)
     cell = cell_module.Cell(cfg, np.random.default_rng(0))
     try:
         camera_T_task = calib.load_transform(cfg.camera_T_task, "camera", "task")
-        tracker = Tracker(TrackerConfig.from_calib(calib.DEFAULT_CELL_FILE.parent))
+        tracker = Tracker(TrackerConfig.from_calib(cell_config.DEFAULT_CELL_FILE.parent))
         assert cell.camera_intrinsics == tracker.config.intrinsics  # what it renders with
         rng = np.random.default_rng(1)
         home = np.asarray(cfg.home, dtype=float)

@@ -34,16 +34,11 @@ from typing import Any
 
 import numpy as np
 
-from vision_rc.config.calib import (
-    CellConfig,
-    check_kp,
-    load_cell_config,
-    load_sim_truth,
-    load_stability_report,
-    load_transform,
-    validate_cell_config,
-)
+from vision_rc.config.calib import load_transform
+from vision_rc.config.cell import CellConfig, load_cell_config, validate_cell_config
+from vision_rc.config.stability import check_kp, load_stability_report
 from vision_rc.errors import ConfigError
+from vision_rc.sim.truth import load_sim_truth
 
 __all__ = ["check_cell", "check_kp", "check_launch_file", "main"]
 
@@ -151,7 +146,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="the robot's measured kp_max (stability_report); kp must be below")
     parser.add_argument("--stability", type=Path, metavar="REPORT.json",
                         help="the robot's recorded stability report "
-                             "(vision_rc.config.calib.save_stability_report); kp must be inside it")
+                             "(vision_rc.config.stability.save_stability_report); "
+                             "kp must be inside it")
     args = parser.parse_args(argv)
     failed = False
     for path in args.files:

@@ -200,7 +200,7 @@ def summary(run: RunLog, max_cycles: int | None = None) -> dict[str, Any]:
 
 
 def _schedule(meta: dict[str, Any]) -> Any:
-    from vision_rc.config.launch import Schedule
+    from vision_rc.task.schedule import Schedule
 
     N = round(float(meta["T"]) / float(meta["Ts"]))
     return Schedule(int(meta["n"]), N, int(meta["degree"]), int(meta["lead_in_knots"]),

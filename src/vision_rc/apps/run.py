@@ -37,7 +37,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from vision_rc.config.calib import DEFAULT_CELL_FILE, CellConfig, load_cell_config, load_transform
+from vision_rc.config.calib import load_transform
+from vision_rc.config.cell import DEFAULT_CELL_FILE, CellConfig, load_cell_config
 from vision_rc.core.bspline import BSplineGenerator, knot_delay, sample_periodic
 from vision_rc.core.rc import BSplineRC, stability_report
 from vision_rc.errors import ConfigError, VisionRCError

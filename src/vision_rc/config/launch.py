@@ -3,8 +3,9 @@
 A launch file names the cell (zenoh prefix, entry endpoint), the cell file in calib/
 (robot, rates, calib files) with the scenario's overrides (n, T, degree, kp, mode,
 camera rate), the seed, and the process set. Every service reads the same file, so the
-sim, the tracker and the rc agree on the via-points and on the :class:`Schedule` -- the
-one place that says which sample is via-point ``i`` of cycle ``j``.
+sim, the tracker and the rc agree on the via-points (:class:`~vision_rc.task.path.Task`)
+and on the :class:`~vision_rc.task.schedule.Schedule` -- the one place that says which
+sample is via-point ``i`` of cycle ``j``.
 """
 
 from __future__ import annotations
@@ -20,15 +21,12 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
 
-from vision_rc.config.calib import (
-    CellConfig,
-    load_cell_config,
-    load_transform,
-    validate_cell_config,
-)
+from vision_rc.config.calib import load_transform
+from vision_rc.config.cell import CellConfig, load_cell_config, validate_cell_config
 from vision_rc.errors import ConfigError
+from vision_rc.task.path import Task
+from vision_rc.task.schedule import Schedule
 from vision_rc.wire.messages import DEFAULT_CELL_NAME
 from vision_rc.wire.transport import DEFAULT_ENTRY, TransportConfig
 
@@ -38,9 +36,7 @@ __all__ = [
     "FaultInjection",
     "LaunchFile",
     "RcSafety",
-    "Schedule",
     "ServiceSpec",
-    "Task",
     "load_launch_file",
 ]
 
@@ -70,94 +66,6 @@ class ServiceSpec:
     args: tuple[str, ...] = ()
     #: runs on another host: launch does not start it, the others still wait for it
     remote: bool = False
-
-
-@dataclass(frozen=True)
-class Schedule:
-    """Sample bookkeeping shared by sim, tracker and rc (DESIGN §4).
-
-    Knot ``s`` covers samples ``[s N, (s+1) N)``. Knots ``0 .. lead_in_knots - 1`` bring
-    the robot from home to the start of the path (a joint-space move, then a hold); the
-    next ``warm_up_knots`` run the last control points of the nominal cycle so the
-    start-up transient has died out before cycle 0 is measured. The rc pushes cyclic
-    control point ``j`` at knot ``first_cyclic_knot + j`` and the generator reaches
-    via-point ``i`` of cycle ``c`` (stream index ``j = c n + i``) ``m`` knots later, at
-    sample :meth:`via_sample`.
-    """
-
-    n: int
-    N: int
-    degree: int
-    lead_in_knots: int
-    Ts_ns: int
-    warm_up_knots: int = 0
-
-    @property
-    def m(self) -> int:
-        return (self.degree + 1) // 2
-
-    @property
-    def first_cyclic_knot(self) -> int:
-        """The knot at which control point 0 of cycle 0 enters the generator."""
-        return self.lead_in_knots + self.warm_up_knots
-
-    @property
-    def first_via_knot(self) -> int:
-        """The knot at whose first sample via-point 0 of cycle 0 is reached."""
-        return self.first_cyclic_knot + self.m
-
-    def via_sample(self, cycle: int, via_index: int) -> int:
-        return (self.first_via_knot + cycle * self.n + via_index) * self.N
-
-    def via_at(self, sample: int) -> tuple[int, int] | None:
-        """``(cycle, via_index)`` if ``sample`` is a via-point instant of a cycle >= 0."""
-        if sample % self.N:
-            return None
-        j = sample // self.N - self.first_via_knot
-        if j < 0:
-            return None
-        cycle, via = divmod(j, self.n)
-        return cycle, via
-
-    def via_at_stamp(self, stamp_ns: int) -> tuple[int, int] | None:
-        if stamp_ns % self.Ts_ns:
-            return None
-        return self.via_at(stamp_ns // self.Ts_ns)
-
-    def path_index(self, sample: int) -> int | None:
-        """Index into one period of the desired path (``n N`` samples), None in the lead-in."""
-        offset = sample - self.first_via_knot * self.N
-        return None if offset < 0 else offset % (self.n * self.N)
-
-
-@dataclass(frozen=True)
-class Task:
-    """The via-points of the run, in the task frame and (nominally) in the base frame.
-
-    ``base_vectors`` are the rc's 6-D via-points: position and the rotation vector of
-    ``R_i R0^T`` relative to the fixed nominal orientation ``R0`` (that of via-point 0).
-    """
-
-    task_T_marker: FloatArray
-    base_T_marker: FloatArray
-    base_T_camera: FloatArray
-    camera_T_task: FloatArray
-    flange_T_marker: FloatArray
-    R0: FloatArray
-
-    @property
-    def base_vectors(self) -> FloatArray:
-        pos = self.base_T_marker[:, :3, 3]
-        rot = Rotation.from_matrix(self.base_T_marker[:, :3, :3] @ self.R0.T).as_rotvec()
-        return np.concatenate([pos, rot], axis=1)
-
-    def pose_from_vector(self, vec: FloatArray) -> FloatArray:
-        """``base_T_marker`` of a 6-D vector (or ``(k, 6)`` -> ``(k, 4, 4)``)."""
-        v = np.atleast_2d(vec)
-        out = np.tile(np.eye(4), (len(v), 1, 1))
-        out[:, :3, :3] = Rotation.from_rotvec(v[:, 3:]).as_matrix() @ self.R0
-        out[:, :3, 3] = v[:, :3]
-        return out if np.ndim(vec) == 2 else out[0]
 
 
 @dataclass(frozen=True)
@@ -291,7 +199,7 @@ def _get(table: dict[str, Any], key: str, kinds: tuple[type, ...], where: str,
 
 
 def _check_cell(cfg: CellConfig, where: str) -> None:
-    """The cell file's own checks (calib.validate_cell_config) on the overridden config,
+    """The cell file's own checks (validate_cell_config) on the overridden config,
     then what the services need on top."""
     validate_cell_config(cfg, f"{where} (with its overrides of {cfg.path.name})")
     N = cfg.T / cfg.Ts

@@ -52,10 +52,12 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from vision_rc.config.launch import LaunchFile, Schedule, Task
+from vision_rc.config.launch import LaunchFile
 from vision_rc.core.bspline import periodic_control_points, sample_periodic
 from vision_rc.errors import DecodeError, FaultError
 from vision_rc.services.base import base_parser, serve, wait_for_consumers
+from vision_rc.task.path import Task
+from vision_rc.task.schedule import Schedule
 from vision_rc.transforms import invert, pose_error
 from vision_rc.wire import messages as msg
 from vision_rc.wire.transport import Transport

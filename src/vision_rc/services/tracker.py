@@ -5,7 +5,7 @@ Reads ``camera/rgb`` and ``camera/depth`` (paired by time stamp); writes
 ``tracker/pose`` (accepted poses, base frame) and ``tracker/error`` (one per via-point
 frame: the 6-D error, or a refusal with its reason -- the rc leaves refusals out).
 
-Frames at via-point instants (the :class:`~vision_rc.config.launch.Schedule` says
+Frames at via-point instants (the :class:`~vision_rc.task.schedule.Schedule` says
 which stamps those are) go through a FIFO and every one is measured, by a tracker of
 their own, in order: their errors are a function of the frames alone, run after run.
 Free-running frames go through a ring of one (only the latest is measured, by a second

@@ -46,11 +46,13 @@ import pybullet as pb
 import yaml
 from numpy.typing import ArrayLike, NDArray
 
-from vision_rc.config.calib import CellConfig, SimTruth, load_sim_truth, load_transform
+from vision_rc.config.calib import load_transform
+from vision_rc.config.cell import CellConfig
 from vision_rc.errors import ConfigError, FaultError, ShapeError, VisionRCError
 from vision_rc.kinematics import RobotModel
 from vision_rc.sim.drive import JointDrives, drive_gains
 from vision_rc.sim.robot import write_true_urdf
+from vision_rc.sim.truth import SimTruth, load_sim_truth
 from vision_rc.transforms import invert, transform_from_pos_quat
 
 if TYPE_CHECKING:

@@ -26,8 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from vision_rc.config.calib import DriveConfig
 from vision_rc.errors import ConfigError
+from vision_rc.sim.truth import DriveConfig
 
 __all__ = ["DriveGains", "JointDrives", "drive_gains"]
 

@@ -17,8 +17,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from vision_rc.config.calib import JointPlacementConfig, PayloadConfig
 from vision_rc.errors import ConfigError
+from vision_rc.sim.truth import JointPlacementConfig, PayloadConfig
 
 __all__ = ["JointPlacementError", "TrueRobot", "write_true_urdf"]
 

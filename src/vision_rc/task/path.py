@@ -13,19 +13,24 @@ the nominal ``flange_T_marker``.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
 
 from vision_rc.errors import ShapeError
 from vision_rc.transforms import as_transform, invert
 
+FloatArray = NDArray[np.float64]
+
 __all__ = [
     "TASK_R_MARKER",
+    "Task",
     "base_targets",
     "fig15_positions",
     "fig15_via_points",
     "flange_targets",
-    "via_sample",
 ]
 
 #: fixed orientation of the marker in the task frame along the whole path
@@ -92,18 +97,31 @@ def flange_targets(base_T_marker: NDArray[np.float64],
     return out
 
 
-def via_sample(cycle: int, via_index: int, n: int, N: int, degree: int = 3) -> int:
-    """The sample at which via-point ``via_index`` of ``cycle`` is reached.
+@dataclass(frozen=True)
+class Task:
+    """The via-points of the run, in the task frame and (nominally) in the base frame.
 
-    With control point ``k`` (stream order, ``k = cycle * n + via_index``) pushed at
-    sample ``k N``, the generator output at ``(k + m) N`` is that via-point, ``m = (d +
-    1) / 2`` (DESIGN section 4). The cell measures (encoders) and triggers its camera
-    there.
+    ``base_vectors`` are the rc's 6-D via-points: position and the rotation vector of
+    ``R_i R0^T`` relative to the fixed nominal orientation ``R0`` (that of via-point 0).
     """
-    if degree < 1 or degree % 2 == 0:
-        raise ShapeError(f"degree must be odd for via-points on knots, got {degree}")
-    if not 0 <= via_index < n:
-        raise ShapeError(f"via_index must be in [0, {n}), got {via_index}")
-    if cycle < 0:
-        raise ShapeError(f"cycle must be >= 0, got {cycle}")
-    return (cycle * n + via_index + (degree + 1) // 2) * N
+
+    task_T_marker: FloatArray
+    base_T_marker: FloatArray
+    base_T_camera: FloatArray
+    camera_T_task: FloatArray
+    flange_T_marker: FloatArray
+    R0: FloatArray
+
+    @property
+    def base_vectors(self) -> FloatArray:
+        pos = self.base_T_marker[:, :3, 3]
+        rot = Rotation.from_matrix(self.base_T_marker[:, :3, :3] @ self.R0.T).as_rotvec()
+        return np.concatenate([pos, rot], axis=1)
+
+    def pose_from_vector(self, vec: FloatArray) -> FloatArray:
+        """``base_T_marker`` of a 6-D vector (or ``(k, 6)`` -> ``(k, 4, 4)``)."""
+        v = np.atleast_2d(vec)
+        out = np.tile(np.eye(4), (len(v), 1, 1))
+        out[:, :3, :3] = Rotation.from_rotvec(v[:, 3:]).as_matrix() @ self.R0
+        out[:, :3, 3] = v[:, :3]
+        return out if np.ndim(vec) == 2 else out[0]

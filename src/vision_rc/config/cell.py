@@ -1,0 +1,263 @@
+"""The cell configuration (``calib/cell.toml``): robot, rates, scenario, calib files.
+
+Which URDF, which link is the flange, where the robot starts, the controller rate, the
+scenario and the other calib files (paths relative to the TOML file). Beyond types and
+shapes the loader refuses what is almost surely a slip of units (``Ts = 1`` meant as 1 ms,
+a joint angle beyond a turn written in degrees), fields it does not know (a typo would
+otherwise fall back to a default silently), a knot span that is not a whole number of
+controller periods, and a learning gain outside the nominal stable range ``0 < kp < 2``
+(eq. 19 with the ideal loop ``H G = 1``); a gain for a particular robot is checked
+against its recorded stability report (:mod:`vision_rc.config.stability`).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from vision_rc.config.calib import _finite_vector, resolve_urdf
+from vision_rc.config.paths import DEFAULT_CELL_FILE
+from vision_rc.config.stability import check_kp, load_stability_report
+from vision_rc.config.validate import _did_you_mean, _get
+from vision_rc.errors import ConfigError
+
+__all__ = [
+    "DEFAULT_CELL_FILE",
+    "KP_NOMINAL_MAX",
+    "CellConfig",
+    "EncoderConfig",
+    "load_cell_config",
+    "validate_cell_config",
+]
+
+#: the nominal stable range of the learning gain is 0 < kp < KP_NOMINAL_MAX (eq. 19, HG = 1)
+KP_NOMINAL_MAX = 2.0
+#: plausible ranges of the cell file's numbers, in the units the fields name
+_TS_RANGE_S = (1e-5, 0.1)
+_T_MAX_S = 60.0
+_CAMERA_RATE_MAX_HZ = 1000.0
+_ENCODER_MAX_RAD = 0.01
+
+
+@dataclass(frozen=True)
+class EncoderConfig:
+    """Motor-side encoder model (link-side units, rad)."""
+
+    resolution_rad: float = 0.0  #: quantization step, 0 = none
+    noise_rad: float = 0.0  #: standard deviation of white noise, 0 = none
+
+
+@dataclass(frozen=True)
+class CellConfig:
+    """Everything the cell file says. Paths are absolute once loaded."""
+
+    path: Path
+    urdf: Path
+    flange_link: str
+    home: NDArray[np.float64] | None
+    Ts: float
+    n: int
+    T: float
+    degree: int
+    kp: float
+    r: int
+    mode: str
+    camera_rate_hz: float
+    encoder: EncoderConfig
+    base_T_camera: Path
+    camera_T_task: Path
+    flange_T_marker: Path
+    camera_info: Path
+    marker: Path
+    sim_truth: Path
+    #: a recorded stability report of this robot (``[rc] stability_report``); when set,
+    #: ``kp`` must be inside the bound it measured
+    stability_report: Path | None = None
+
+    @property
+    def N(self) -> int:
+        """Samples per knot span, ``T / Ts``."""
+        return round(self.T / self.Ts)
+
+
+#: the cell file's tables and their fields (anything else is refused: a typo would
+#: otherwise fall back to a default without a word)
+_CELL_FIELDS: dict[str, frozenset[str]] = {
+    "robot": frozenset({"urdf", "flange_link", "home"}),
+    "timing": frozenset({"Ts"}),
+    "scenario": frozenset({"n", "T"}),
+    "rc": frozenset({"degree", "kp", "r", "stability_report"}),
+    "sim": frozenset({"mode", "camera_rate_hz", "encoder"}),
+    "sim.encoder": frozenset({"resolution_rad", "noise_rad"}),
+    "files": frozenset({"base_T_camera", "camera_T_task", "flange_T_marker", "camera_info",
+                        "marker", "sim_truth"}),
+}
+
+
+def _check_known(table: dict[str, Any], name: str, where: str) -> None:
+    known = _CELL_FIELDS[name]
+    unknown = sorted(k for k in table if k not in known and not (name == "sim" and k == "encoder"))
+    if unknown:
+        raise ConfigError(f"{where} [{name}]: unknown field(s) {unknown}"
+                          f"{_did_you_mean(unknown, known)}; [{name}] takes "
+                          f"{', '.join(sorted(known))}")
+
+
+def _knot_span_hint(T: float, Ts: float) -> str:
+    N = T / Ts
+    low, high = max(1, math.floor(N)), max(1, math.ceil(N))
+    options = sorted({f"{k * Ts:.12g}" for k in (low, high)}, key=float)
+    return " or ".join(f"T = {o} s" for o in options)
+
+
+def validate_cell_config(cfg: CellConfig, where: str | None = None) -> None:
+    """Raise :class:`ConfigError` unless the numbers of ``cfg`` are consistent.
+
+    The checks :func:`load_cell_config` applies after parsing, for a config built or
+    changed in code (a launch file's overrides, ``dataclasses.replace``): ``Ts`` and
+    ``T`` in seconds and in range, ``T`` a whole number of ``Ts``, ``n`` and ``r``
+    enough for ``degree``, ``0 < kp < 2``, known mode, non-negative sim noise.
+    """
+    w = str(cfg.path) if where is None else where
+    Ts, T = cfg.Ts, cfg.T
+    if not (math.isfinite(Ts) and Ts > 0):
+        raise ConfigError(f"{w}: [timing] Ts must be a controller period > 0 s, got {Ts}")
+    if not _TS_RANGE_S[0] <= Ts <= _TS_RANGE_S[1]:
+        raise ConfigError(f"{w}: [timing] Ts = {Ts:g} s is outside {_TS_RANGE_S[0]:g}.."
+                          f"{_TS_RANGE_S[1]:g} s; Ts is in seconds (1 ms is Ts = 0.001)")
+    if not (math.isfinite(T) and T > 0):
+        raise ConfigError(f"{w}: [scenario] T must be a knot span > 0 s, got {T}")
+    if T > _T_MAX_S:
+        raise ConfigError(f"{w}: [scenario] T = {T:g} s is longer than {_T_MAX_S:g} s; T is "
+                          f"in seconds (500 ms is T = 0.5)")
+    N = T / Ts
+    if not (abs(N - round(N)) < 1e-9 * max(1.0, N) and round(N) >= 1):
+        raise ConfigError(f"{w}: [scenario] T = {T} s must be a positive integer multiple of "
+                          f"Ts = {Ts} s (T/Ts = {N:.6g}, not an integer); use "
+                          f"{_knot_span_hint(T, Ts)}")
+    if isinstance(cfg.degree, bool) or not isinstance(cfg.degree, int) \
+            or cfg.degree < 1 or cfg.degree % 2 == 0:
+        raise ConfigError(f"{w}: [rc] degree must be odd (1, 3, 5, ...), got {cfg.degree!r}")
+    if isinstance(cfg.n, bool) or not isinstance(cfg.n, int) or cfg.n < cfg.degree + 1:
+        raise ConfigError(f"{w}: [scenario] n = {cfg.n!r} via-points is too few for degree "
+                          f"{cfg.degree}; need an integer n >= {cfg.degree + 1}")
+    if isinstance(cfg.r, bool) or not isinstance(cfg.r, int) or cfg.r < 0:
+        raise ConfigError(f"{w}: [rc] r (half-length of the FIR H, eq. 10) must be an integer "
+                          f">= 0, got {cfg.r!r}; 4 is the paper's")
+    if 2 * cfg.r + 1 > cfg.n:
+        raise ConfigError(f"{w}: [rc] r = {cfg.r} spans {2 * cfg.r + 1} via-points but "
+                          f"[scenario] n = {cfg.n}; use r <= {(cfg.n - 1) // 2}")
+    if not (math.isfinite(cfg.kp) and 0.0 < cfg.kp < KP_NOMINAL_MAX):
+        raise ConfigError(
+            f"{w}: [rc] kp = {cfg.kp} is outside the nominal stable range 0 < kp < "
+            f"{KP_NOMINAL_MAX:g} (eq. 19 with H G = 1); kp = 1 converges in one cycle on an "
+            "ideal loop. A robot's own bound comes from its recorded cycles: name its saved "
+            "stability report in [rc] stability_report "
+            "(vision_rc.config.stability.save_stability_report)")
+    if cfg.mode not in {"lockstep", "realtime"}:
+        raise ConfigError(f"{w}: [sim] mode must be 'lockstep' or 'realtime', got {cfg.mode!r}")
+    if not (math.isfinite(cfg.camera_rate_hz) and 0 <= cfg.camera_rate_hz <= _CAMERA_RATE_MAX_HZ):
+        raise ConfigError(f"{w}: [sim] camera_rate_hz = {cfg.camera_rate_hz} must be in "
+                          f"0..{_CAMERA_RATE_MAX_HZ:g} Hz (0 = frames at via-points only)")
+    for name in ("resolution_rad", "noise_rad"):
+        value = getattr(cfg.encoder, name)
+        if not (math.isfinite(value) and 0 <= value <= _ENCODER_MAX_RAD):
+            raise ConfigError(f"{w}: [sim.encoder] {name} = {value} must be in "
+                              f"0..{_ENCODER_MAX_RAD:g} rad (link side; a 20-bit encoder "
+                              "through 1:100 is 6e-8)")
+    if cfg.home is not None:
+        home = np.asarray(cfg.home, dtype=float)
+        if home.ndim != 1 or home.size == 0 or not np.all(np.isfinite(home)):
+            raise ConfigError(f"{w}: [robot] home must be a list of finite joint angles (rad), "
+                              f"got {cfg.home!r}")
+        if np.any(np.abs(home) > 2 * math.pi):
+            raise ConfigError(f"{w}: [robot] home {[float(x) for x in home]} has angles beyond "
+                              "one turn; home is in rad -- if these are degrees write "
+                              f"{[round(math.radians(float(x)), 6) for x in home]}")
+    if cfg.stability_report is not None:
+        recorded = load_stability_report(cfg.stability_report)
+        recorded.check_matches(cfg, f"{w} [rc] stability_report")
+        check_kp(cfg.kp, recorded.report, f"{w} [rc] kp (against {cfg.stability_report})")
+
+
+def load_cell_config(path: str | Path = DEFAULT_CELL_FILE) -> CellConfig:
+    """Load and validate a cell TOML file (checks: :func:`validate_cell_config`)."""
+    p = Path(path).resolve()
+    try:
+        data = tomllib.loads(p.read_text())
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read: {exc.strerror or exc}") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: not valid TOML: {exc}") from exc
+    base = p.parent
+    where = str(p)
+    unknown_tables = sorted(k for k in data if k not in _CELL_FIELDS)
+    if unknown_tables:
+        raise ConfigError(f"{where}: unknown table(s) or field(s) {unknown_tables} at the top "
+                          f"level{_did_you_mean(unknown_tables, _CELL_FIELDS)}; a cell file "
+                          "has the tables "
+                          f"{', '.join(f'[{t}]' for t in _CELL_FIELDS if '.' not in t)}")
+
+    def table(name: str) -> dict[str, Any]:
+        value = data.get(name, {})
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where}: [{name}] must be a table")
+        _check_known(value, name, where)
+        return value
+
+    robot, timing, scenario, rc = table("robot"), table("timing"), table("scenario"), table("rc")
+    sim, files = table("sim"), table("files")
+    urdf = resolve_urdf(_get(robot, "urdf", str, f"{where} [robot]"), base,
+                        f"{where} [robot] urdf")
+    flange = _get(robot, "flange_link", str, f"{where} [robot]")
+    home_raw = _get(robot, "home", list, f"{where} [robot]", None)
+    home = None
+    if home_raw is not None:
+        home = _finite_vector(home_raw, len(home_raw), f"{where} [robot]", "home")
+    Ts = float(_get(timing, "Ts", (int, float), f"{where} [timing]", 0.001))
+    T = float(_get(scenario, "T", (int, float), f"{where} [scenario]", 0.5))
+    n = _get(scenario, "n", int, f"{where} [scenario]", 60)
+    degree = _get(rc, "degree", int, f"{where} [rc]", 3)
+    kp = float(_get(rc, "kp", (int, float), f"{where} [rc]", 1.0))
+    r = _get(rc, "r", int, f"{where} [rc]", 4)
+    mode = _get(sim, "mode", str, f"{where} [sim]", "lockstep")
+    rate = float(_get(sim, "camera_rate_hz", (int, float), f"{where} [sim]", 0.0))
+    enc = sim.get("encoder", {})
+    if not isinstance(enc, dict):
+        raise ConfigError(f"{where}: [sim.encoder] must be a table")
+    _check_known(enc, "sim.encoder", where)
+    encoder = EncoderConfig(
+        resolution_rad=float(_get(enc, "resolution_rad", (int, float), f"{where} [sim.encoder]",
+                                  0.0)),
+        noise_rad=float(_get(enc, "noise_rad", (int, float), f"{where} [sim.encoder]", 0.0)))
+
+    def file(key: str, default: str) -> Path:
+        name = _get(files, key, str, f"{where} [files]", default)
+        fp = Path(name)
+        return fp if fp.is_absolute() else base / fp
+
+    report_name = _get(rc, "stability_report", str, f"{where} [rc]", None)
+    report_path = None
+    if report_name is not None:
+        report_path = Path(report_name) if Path(report_name).is_absolute() else base / report_name
+    cfg = CellConfig(
+        path=p, urdf=urdf, flange_link=flange, home=home, Ts=Ts, n=n, T=T, degree=degree,
+        kp=kp, r=r, mode=mode, camera_rate_hz=rate, encoder=encoder,
+        base_T_camera=file("base_T_camera", "base_T_camera.yaml"),
+        camera_T_task=file("camera_T_task", "camera_T_task.yaml"),
+        flange_T_marker=file("flange_T_marker", "flange_T_marker.yaml"),
+        camera_info=file("camera_info", "camera_info.yaml"),
+        marker=file("marker", "marker.yaml"),
+        sim_truth=file("sim_truth", "sim_truth.yaml"),
+        stability_report=report_path,
+    )
+    validate_cell_config(cfg, where)
+    return cfg
+
+
