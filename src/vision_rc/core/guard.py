@@ -11,9 +11,11 @@ What a plant engineer asks for before an outer loop may move a real robot:
 * :class:`StepDetector` watches the via-point errors as they arrive and tells a lasting
   step (the camera was bumped, a fixture moved) from a single outlier: a step is
   ``persist`` consecutive via-points whose error jumped, against the same via-point one
-  cycle earlier, by more than ``threshold`` in a consistent direction.
+  cycle earlier, by more than ``threshold`` in a consistent direction. The rule itself
+  (``persist`` aligned jumps in a row) is :class:`StepPersistence`, which the rc
+  service's outlier gate shares.
 
-Both are pure functions of their inputs and explicit state.
+All are pure functions of their inputs and explicit state.
 """
 
 from __future__ import annotations
@@ -27,7 +29,8 @@ from numpy.typing import ArrayLike, NDArray
 from vision_rc.core._validate import check_finite
 from vision_rc.errors import ShapeError
 
-__all__ = ["DeviationLimit", "DivergenceGuard", "GuardDecision", "StepDetector", "StepEvent"]
+__all__ = ["DeviationLimit", "DivergenceGuard", "GuardDecision", "StepDetector", "StepEvent",
+           "StepPersistence"]
 
 FloatArray = NDArray[np.float64]
 
@@ -164,12 +167,64 @@ class StepEvent:
 
 
 @dataclass
+class StepPersistence:
+    """The persistence rule that tells a lasting step from an outlier.
+
+    Feed it every jump beyond its gate (:meth:`push`) and :meth:`clear` it on a
+    measurement within the gate. ``persist`` jumps in a row, each in the direction of the
+    run's mean jump so far (cosine >= ``min_alignment``, measured on ``jump / scale``), are
+    a lasting step; a jump against the run starts a new one. Missing measurements neither
+    confirm nor break a run (the caller does not feed them). Both
+    :class:`StepDetector` and the rc service's outlier gate use it.
+    """
+
+    persist: int = 4
+    #: cosine between a jump and the run's mean jump that still counts as the same step
+    min_alignment: float = 0.8
+    _run: list[tuple[int, int, FloatArray]] = field(default_factory=list, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.persist < 1:
+            raise ValueError(f"persist must be >= 1 jump, got {self.persist}")
+
+    def clear(self) -> None:
+        """A measurement within the gate: the run is broken."""
+        self._run.clear()
+
+    def push(self, cycle: int, via_index: int, jump: FloatArray,
+             scale: FloatArray | None = None) -> tuple[StepEvent, frozenset[int]] | None:
+        """One jump beyond the gate; ``(the step, via indices of the run)`` once it
+        confirms a lasting step (the run is then cleared), else None.
+
+        ``scale``: per-coordinate units in which the alignment is measured (None: as is).
+        """
+        if self._run:
+            mean = np.mean([j for _, _, j in self._run], axis=0)
+            unit = jump
+            if scale is not None:
+                mean, unit = mean / scale, jump / scale
+            cos = float(unit @ mean) / (float(np.linalg.norm(unit))
+                                        * float(np.linalg.norm(mean)) + 1e-300)
+            if cos < self.min_alignment:
+                self._run.clear()
+        self._run.append((cycle, via_index, jump))
+        if len(self._run) < self.persist:
+            return None
+        first_cycle, first_via, _ = self._run[0]
+        step = np.mean([j for _, _, j in self._run], axis=0)
+        vias = frozenset(k for _, k, _ in self._run)
+        self._run.clear()
+        return StepEvent(first_cycle, first_via, step), vias
+
+
+@dataclass
 class StepDetector:
     """Detect a lasting step in the via-point errors, ignore isolated outliers.
 
     ``threshold`` is in error units (per coordinate group norm is not needed: the whole
     vector's norm is used); ``persist`` is how many consecutive measured via-points must
-    agree. Missing via-points neither confirm nor break a run.
+    agree (the rule of :class:`StepPersistence`). Missing via-points neither confirm nor
+    break a run.
     """
 
     threshold: float
@@ -177,13 +232,14 @@ class StepDetector:
     #: cosine between a jump and the run's mean jump that still counts as the same step
     min_alignment: float = 0.8
     _previous: dict[int, FloatArray] = field(default_factory=dict, repr=False)
-    _run: list[tuple[int, int, FloatArray]] = field(default_factory=list, repr=False)
+    _rule: StepPersistence = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.threshold) and self.threshold > 0):
             raise ValueError(f"threshold must be positive and finite, got {self.threshold!r}")
         if self.persist < 2:
             raise ValueError(f"persist must be >= 2 via-points, got {self.persist}")
+        self._rule = StepPersistence(self.persist, self.min_alignment)
 
     def observe(self, cycle: int, via_index: int, error: ArrayLike,
                 correction: ArrayLike | None = None) -> StepEvent | None:
@@ -205,25 +261,16 @@ class StepDetector:
             check_finite(c, "correction")
             before = before - c
         jump = e - before
-        size = float(np.linalg.norm(jump))
-        if size <= self.threshold:
-            self._run.clear()
+        if float(np.linalg.norm(jump)) <= self.threshold:
+            self._rule.clear()
             return None
-        if self._run:
-            mean = np.mean([j for _, _, j in self._run], axis=0)
-            cos = float(jump @ mean) / (size * float(np.linalg.norm(mean)) + 1e-300)
-            if cos < self.min_alignment:
-                self._run.clear()
-        self._run.append((cycle, via_index, jump))
-        if len(self._run) >= self.persist:
-            first_cycle, first_via, _ = self._run[0]
-            step = np.mean([j for _, _, j in self._run], axis=0)
-            # the new level is now the reference: via-points not yet seen since the step
-            # are expected to carry it too, so the same step is reported once
-            stepped = {k for _, k, _ in self._run}
-            for k in self._previous:
-                if k not in stepped:
-                    self._previous[k] = self._previous[k] + step
-            self._run.clear()
-            return StepEvent(first_cycle, first_via, step)
-        return None
+        confirmed = self._rule.push(cycle, via_index, jump)
+        if confirmed is None:
+            return None
+        event, stepped = confirmed
+        # the new level is now the reference: via-points not yet seen since the step
+        # are expected to carry it too, so the same step is reported once
+        for k in self._previous:
+            if k not in stepped:
+                self._previous[k] = self._previous[k] + event.step
+        return event
