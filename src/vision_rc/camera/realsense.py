@@ -18,6 +18,7 @@ clock: the hardware clock, or the SDK's global time when the device has it).
 
 from __future__ import annotations
 
+import contextlib
 import logging
 from collections.abc import Iterator
 from pathlib import Path
@@ -93,6 +94,12 @@ class RealSenseSource:
         self._where = where
         self._pipeline = rs.pipeline()
         try:
+            if self._file is not None:
+                # frame by frame from the first: the playback device the pipeline will
+                # start is resolved first and told not to run in real time (set after
+                # start, the first frames could already be gone)
+                resolved = config.resolve(rs.pipeline_wrapper(self._pipeline))
+                resolved.get_device().as_playback().set_real_time(False)
             profile = self._pipeline.start(config)
         except RuntimeError as exc:
             raise ConfigError(f"{where}: the RealSense pipeline does not start ({exc}); "
@@ -193,7 +200,5 @@ class RealSenseSource:
     def close(self) -> None:
         if not self._closed:
             self._closed = True
-            try:
+            with contextlib.suppress(RuntimeError):
                 self._pipeline.stop()
-            except RuntimeError:
-                pass

@@ -82,8 +82,9 @@ def open_source(spec: str, camera_info: str | None = None) -> FrameSource:
             return RealSenseSource(file=rest, intrinsics=intr)
         return RealSenseSource(serial=rest or None, intrinsics=intr)
     if not rest:
-        raise ConfigError(f"{kind.value}: needs a target after the colon, e.g. "
-                          f"{'video:0 or video:clip.mp4' if kind is SourceKind.VIDEO else 'images:rgb/*.png'}")
+        example = ("video:0 or video:clip.mp4" if kind is SourceKind.VIDEO
+                   else "images:rgb/*.png")
+        raise ConfigError(f"{kind.value}: needs a target after the colon, e.g. {example}")
     if kind is SourceKind.VIDEO:
         from vision_rc.camera.video import VideoSource
 

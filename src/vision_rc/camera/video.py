@@ -78,7 +78,7 @@ class VideoSource:
             last_ns = stamp
             check_image_size(self.intrinsics, bgr.shape[1], bgr.shape[0],
                              f"{self._where} frame {index}")
-            rgb = np.ascontiguousarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
+            rgb = np.ascontiguousarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), dtype=np.uint8)
             yield CameraFrame(rgb, None, self.intrinsics, stamp)
             index += 1
 
