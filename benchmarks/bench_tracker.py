@@ -23,7 +23,8 @@ import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from vision_rc.sim.camera import CameraIntrinsics, CameraNoise, FloatingMarkerScene
+from vision_rc.sim.camera import CameraIntrinsics, CameraNoise
+from vision_rc.sim.marker_scene import FloatingMarkerScene
 from vision_rc.transforms import pose_error
 from vision_rc.vision import (
     DetectorConfig,

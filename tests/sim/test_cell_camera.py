@@ -1,5 +1,5 @@
-"""The cell's camera hook: frames at triggers and at the free-running rate, the marker
-facing the camera along the Fig. 15 path."""
+"""The cell's camera: the marker faces the camera along the Fig. 15 path. (When frames are
+rendered is the sim service's schedule: tests/services.)"""
 
 from __future__ import annotations
 
@@ -9,25 +9,6 @@ import numpy as np
 from vision_rc.apps.run import joint_via_points
 from vision_rc.config.cell import CellConfig
 from vision_rc.sim import Cell
-from vision_rc.sim.camera import CameraNoise
-
-
-def test_frames_come_at_triggers_and_at_the_free_running_rate(make_config) -> None:
-    config = make_config(camera_rate_hz=25.0)  # one frame every 40 samples
-    frames = []
-    with Cell(config, np.random.default_rng(0), camera_noise=CameraNoise()) as cell:
-        cell.set_frame_sink(frames.append)
-        cell.trigger_at(15, cycle=3, via_index=7)
-        cell.push_setpoints(0, np.tile(cell.home, (81, 1)))
-        cell.run(81)
-        intrinsics = cell.camera_intrinsics
-    stamps = [f.stamp_ns for f in frames]
-    assert stamps == [0, 15_000_000, 40_000_000, 80_000_000]
-    tagged = frames[1]
-    assert (tagged.cycle, tagged.via_index) == (3, 7)
-    assert frames[0].cycle is None
-    assert tagged.rgb.shape == (intrinsics.height, intrinsics.width, 3)
-    assert tagged.depth.dtype == np.float32
 
 
 def test_the_marker_faces_the_camera_along_the_path(default_config: CellConfig) -> None:

@@ -14,11 +14,11 @@ from vision_rc.errors import ConfigError, ShapeError
 from vision_rc.sim.camera import (
     CameraIntrinsics,
     CameraNoise,
-    MarkerVisual,
     RGBDCamera,
     RGBDFrame,
     aruco_dictionary,
 )
+from vision_rc.sim.marker import MarkerVisual
 from vision_rc.transforms import transform_from_pos_quat
 from vision_rc.vision.markers import marker_object_points
 
@@ -349,7 +349,7 @@ def test_rounded_noise_table_is_the_rounded_gaussian():
     """Naive oracle: P(rint(N(0, s)) = m) from the normal CDF, against the table."""
     from scipy.stats import norm
 
-    from vision_rc.sim.camera import _rounded_normal_table
+    from vision_rc.sim.camera_noise import _rounded_normal_table
 
     for sigma in (0.7, 2.0, 5.0):
         table = _rounded_normal_table(sigma)

@@ -112,7 +112,6 @@ class SimService:
         rate = cfg.camera_rate_hz
         self.frame_period = round(1.0 / (rate * cfg.Ts)) if rate > 0 else 0
         self._last_frame_sample = -1
-        cell.set_frame_sink(None)  # frames are rendered here, so each step can be timed
         self.timing: defaultdict[str, float] = defaultdict(float)
         self.frames = 0
 

@@ -26,51 +26,40 @@ frame's own depth there is the marker's (nothing in front of it). The code cells
 quad's outer rim, the rest of the frame and the depth image stay point-sampled at pixel
 centres.
 
-:class:`MarkerVisual` is a visual-only textured square (no collision, no mass) that
-follows a link *frame* (the URDF joint frame, not the link's centre of mass) at a fixed
-``link_T_marker``. Its texture comes from ``cv2.aruco.generateImageMarker`` and is mapped
-so that the marker frame is OpenCV's: origin at the centre, x right, y up in the marker
-image, z out of the printed face.
+The marker it supersamples is :class:`~vision_rc.sim.marker.MarkerVisual`; its noise model
+is :class:`~vision_rc.sim.camera_noise.CameraNoise`; a camera looking at one free-floating
+marker for the tracker's tests is :class:`~vision_rc.sim.marker_scene.FloatingMarkerScene`.
 """
 
 from __future__ import annotations
 
 import base64
 import json
-import os
-import tempfile
 import weakref
 from dataclasses import dataclass
-from functools import lru_cache
-from pathlib import Path
-from typing import Any
 
 import cv2
 import numpy as np
 import pybullet as pb
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
-from scipy.special import ndtri
 
 from vision_rc.errors import ConfigError
+from vision_rc.sim.camera_noise import CameraNoise
+from vision_rc.sim.marker import MARKER_USER_DATA_KEY, textured_quad
 from vision_rc.transforms import as_transform, invert, transform_from_pos_quat
 from vision_rc.vision.frames import RGBDFrame
 from vision_rc.vision.intrinsics import CameraIntrinsics
 from vision_rc.vision.markers import aruco_dictionary
 
 __all__ = [
-    "MARKER_USER_DATA_KEY",
     "RENDERER_PIXEL_OFFSET",
     "SUPERSAMPLE",
     "SUPERSAMPLE_PASSES",
     "CameraIntrinsics",
     "CameraNoise",
-    "FloatingMarkerScene",
-    "MarkerVisual",
     "RGBDCamera",
     "RGBDFrame",
     "aruco_dictionary",
-    "marker_texture",
 ]
 
 #: Where PyBullet's rasteriser puts a point relative to the OpenCV pinhole model
@@ -97,13 +86,6 @@ SUPERSAMPLE = 4
 #: quantised (about 0.08 deg of noise about the optical axis at the demo's view, 0.01 deg
 #: when it is 2.5 deg off the grid). Two passes halve that step.
 SUPERSAMPLE_PASSES = 2
-
-#: PyBullet user-data key a :class:`MarkerVisual` puts on its body: JSON with the half
-#: side (m) of the drawn quad, quiet zone included, of the black square inside it, and
-#: the quad's texture (PNG, base64). The
-#: camera supersamples around such bodies, rendering copies made from this.
-MARKER_USER_DATA_KEY = "vision_rc.marker_quad"
-
 #: Depth agreement (m) between the frame and the marker copy for a pixel to be replaced.
 _OCCLUSION_TOLERANCE_M = 2e-3
 
@@ -116,103 +98,6 @@ _BAND_PX = 4
 
 def _area(box: tuple[int, int, int, int]) -> int:
     return max(box[2] - box[0], 0) * max(box[3] - box[1], 0)
-
-
-@dataclass(frozen=True)
-class CameraNoise:
-    """Sensor noise of an RGB-D camera like the Xtion (all zero = a perfect sensor).
-
-    RGB: optical blur (Gaussian, ``blur_sigma_px``) then additive Gaussian pixel noise of
-    ``pixel_sigma`` grey levels, rounded to uint8. Depth: Gaussian with
-    ``sigma = depth_sigma_m + depth_sigma_per_m2 * z**2`` (structured-light disparity
-    noise grows with z^2), then quantized in disparity: ``1 / (q z)`` is rounded to whole
-    steps with ``q = depth_step_per_m2``, which makes the depth step about ``q * z**2``
-    (0 = no quantization); pixels beyond ``max_range_m`` or
-    nearer than ``min_range_m`` read 0 (no return), as the sensor reports them.
-    """
-
-    pixel_sigma: float = 0.0
-    blur_sigma_px: float = 0.0
-    depth_sigma_m: float = 0.0
-    depth_sigma_per_m2: float = 0.0
-    depth_step_per_m2: float = 0.0
-    min_range_m: float = 0.0
-    max_range_m: float = float("inf")
-
-    def __post_init__(self) -> None:
-        for name in ("pixel_sigma", "blur_sigma_px", "depth_sigma_m", "depth_sigma_per_m2",
-                     "depth_step_per_m2", "min_range_m"):
-            value = getattr(self, name)
-            if not np.isfinite(value) or value < 0:
-                raise ConfigError(f"CameraNoise.{name} must be finite and >= 0, got {value}")
-        if self.pixel_sigma > 29.0:
-            raise ConfigError(f"CameraNoise.pixel_sigma must be at most 29 grey levels (its "
-                              f"4.3-sigma tail fits int8), got {self.pixel_sigma}")
-        if not self.max_range_m > self.min_range_m:
-            raise ConfigError(f"CameraNoise.max_range_m ({self.max_range_m}) must exceed "
-                              f"min_range_m ({self.min_range_m})")
-
-    @classmethod
-    def xtion(cls) -> CameraNoise:
-        """Noise levels of a structured-light RGB-D camera of the ASUS Xtion class.
-
-        Depth: sigma about 1.5 mm + 1.2 mm/m^2 * z^2 (about 3 mm at 1.5 m) and a
-        disparity step of 1/8 px on a 580 px, 75 mm baseline (about 2.9 mm/m^2 * z^2);
-        RGB: 2 grey levels of noise and a 0.5 px blur; range 0.5-3.5 m.
-        """
-        return cls(pixel_sigma=2.0, blur_sigma_px=0.5, depth_sigma_m=1.5e-3,
-                   depth_sigma_per_m2=1.2e-3, depth_step_per_m2=1.0 / (580.0 * 0.075 * 8),
-                   min_range_m=0.5, max_range_m=3.5)
-
-    def apply(self, rgb: NDArray[np.uint8], depth: NDArray[np.float32],
-              rng: np.random.Generator) -> tuple[NDArray[np.uint8], NDArray[np.float32]]:
-        """Noisy copies of a clean ``rgb`` (H, W, 3) and ``depth`` (H, W, metres).
-
-        The RGB noise is drawn as its rounded values: for a whole grey level ``x``,
-        ``rint(x + n) = x + rint(n)``, so one 16-bit uniform per sample through a table of
-        ``rint(sigma * Phi^-1(u))`` (``_rounded_normal_table``) gives the same
-        distribution as rounding a Gaussian draw, to 2^-16 in probability (tails cut at
-        4.3 sigma), and ``cv2.add`` adds it with uint8 saturation in one pass. Depth works
-        in float32 in place (the renderer's depth is float32; a float32 step at 3.5 m is
-        0.2 um). Same generator state, same frames.
-        """
-        out_rgb: NDArray[Any] = rgb
-        if self.blur_sigma_px > 0:
-            out_rgb = cv2.GaussianBlur(rgb, (0, 0), self.blur_sigma_px)
-        if self.pixel_sigma > 0:
-            table = _rounded_normal_table(self.pixel_sigma)
-            draws = rng.integers(0, table.size, size=out_rgb.shape, dtype=np.uint16)
-            # saturating uint8 + int8 in one pass (the same as clip(rint(x + n), 0, 255))
-            out_rgb = cv2.add(out_rgb, np.take(table, draws), dtype=cv2.CV_8U)
-        z = np.array(depth, dtype=np.float32)  # a copy: the caller's depth stays clean
-        returned = z > 0  # no return stays no return
-        if self.depth_sigma_m > 0 or self.depth_sigma_per_m2 > 0:
-            sigma = np.square(z)
-            sigma *= np.float32(self.depth_sigma_per_m2)
-            sigma += np.float32(self.depth_sigma_m)
-            sigma *= rng.standard_normal(size=z.shape, dtype=np.float32)
-            z += sigma
-        if self.depth_step_per_m2 > 0:
-            # disparity ~ 1/z is what the sensor counts in whole sub-pixel steps; z <= 0
-            # gives no level (1/0 = inf levels -> z = 0, negative -> out of range below)
-            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-                z *= np.float32(self.depth_step_per_m2)
-                np.reciprocal(z, out=z)
-                np.rint(z, out=z)  # whole disparity levels
-                z *= np.float32(self.depth_step_per_m2)
-                np.reciprocal(z, out=z)
-        returned &= (z >= self.min_range_m) & (z <= self.max_range_m)
-        z *= returned
-        return np.ascontiguousarray(out_rgb, dtype=np.uint8), z
-
-
-@lru_cache(maxsize=8)
-def _rounded_normal_table(sigma: float) -> NDArray[np.int8]:
-    """``rint(sigma * Phi^-1((i + 0.5) / 2^16))`` for i in 0..2^16-1, clipped to int8."""
-    u = (np.arange(1 << 16, dtype=np.float64) + 0.5) / (1 << 16)
-    table: NDArray[np.int8] = np.clip(np.rint(sigma * ndtri(u)), -128, 127).astype(np.int8)
-    table.flags.writeable = False
-    return table
 
 
 def _gl_projection(fx: float, fy: float, cx: float, cy: float, width: int, height: int,
@@ -245,37 +130,6 @@ class _Window:
     v1: int
     projections: tuple[list[float], ...]  # one per pass
     marker_body: int = -1  # the marker in the camera's client; -1: the whole scene
-
-
-def _textured_quad(client_id: int, half_m: float, texture: NDArray[np.uint8]) -> int:
-    """A visual-only square of side ``2 half_m`` in its z = 0 plane (normal +z) showing
-    ``texture`` (RGB, row 0 at +y); returns the body id."""
-    # PyBullet's texture v runs up from the image's last row (OpenGL convention): v = 1 is
-    # the texture's top row. With v = 0 at the top the marker renders mirrored (the
-    # detector then finds it only in a flipped image); tests/vision/test_vision_camera.py
-    # checks id and corner order.
-    vertices = [[-half_m, half_m, 0.0], [half_m, half_m, 0.0], [half_m, -half_m, 0.0],
-                [-half_m, -half_m, 0.0]]
-    uvs = [[0.0, 1.0], [1.0, 1.0], [1.0, 0.0], [0.0, 0.0]]
-    indices = [0, 3, 2, 0, 2, 1]  # counter-clockwise seen from +z
-    normals = [[0.0, 0.0, 1.0]] * 4
-    visual_id = pb.createVisualShape(
-        pb.GEOM_MESH, vertices=vertices, indices=indices, uvs=uvs, normals=normals,
-        rgbaColor=[1, 1, 1, 1], specularColor=[0, 0, 0], physicsClientId=client_id)
-    if visual_id < 0:
-        raise ConfigError("PyBullet refused the marker's visual shape")
-    body = pb.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=-1,
-                              baseVisualShapeIndex=visual_id, physicsClientId=client_id)
-    fd, png = tempfile.mkstemp(suffix=".png", prefix="aruco_")
-    os.close(fd)
-    try:
-        cv2.imwrite(png, cv2.cvtColor(texture, cv2.COLOR_RGB2BGR))
-        texture_id = pb.loadTexture(png, physicsClientId=client_id)
-    finally:
-        Path(png).unlink(missing_ok=True)
-    pb.changeVisualShape(body, -1, textureUniqueId=texture_id, rgbaColor=[1, 1, 1, 1],
-                         physicsClientId=client_id)
-    return int(body)
 
 
 def _disconnect(client_id: int) -> None:
@@ -460,7 +314,7 @@ class RGBDCamera:
             self._finalizer = weakref.finalize(self, _disconnect, self._detail_client)
         rgb: NDArray[np.uint8] = np.asarray(cv2.cvtColor(texture, cv2.COLOR_BGR2RGB),
                                             dtype=np.uint8)
-        copy = _textured_quad(self._detail_client, half, rgb)
+        copy = textured_quad(self._detail_client, half, rgb)
         self._detail_copies[body] = (copy, half, outline_half)
 
     def close(self) -> None:
@@ -537,157 +391,3 @@ class RGBDCamera:
         rgb, depth = self.noise.apply(rgb, depth, self.rng)
         return RGBDFrame(rgb, depth, self.intrinsics, self.world_T_camera.copy(),
                          stamp_ns, cycle, via_index)
-
-
-def marker_texture(dictionary: cv2.aruco.Dictionary, marker_id: int, cell_px: int = 16,
-                   border_cells: int = 1) -> NDArray[np.uint8]:
-    """RGB texture of one marker with a white quiet zone of ``border_cells`` cells.
-
-    The black square (the part the detector's corners bound) spans
-    ``cells = markerSize + 2`` cells; the image is ``(cells + 2 * border_cells) * cell_px``
-    pixels square, upright (row 0 = the marker's top, +y in the marker frame).
-    """
-    cells = dictionary.markerSize + 2
-    if not 0 <= marker_id < len(dictionary.bytesList):
-        raise ConfigError(f"marker id {marker_id} is not in the dictionary "
-                          f"(0..{len(dictionary.bytesList) - 1})")
-    img = cv2.aruco.generateImageMarker(dictionary, marker_id, cells * cell_px, borderBits=1)
-    pad = border_cells * cell_px
-    img = cv2.copyMakeBorder(img, pad, pad, pad, pad, cv2.BORDER_CONSTANT, value=255)
-    return np.ascontiguousarray(cv2.cvtColor(img, cv2.COLOR_GRAY2RGB))
-
-
-class MarkerVisual:
-    """A textured ArUco square, visual only, attached to a link frame of a body.
-
-    ``side_m`` is the side of the black square (what the tracker's marker length means);
-    the quad drawn is larger by the white quiet zone. ``link_index = -1`` is the base.
-    ``sync()`` moves it to ``world_T_link @ link_T_marker`` using the link's URDF frame
-    (``worldLinkFramePosition``), not its centre of mass; call it after every step or
-    before every render. With ``body_id=None`` it floats free: place it with
-    ``set_world_pose``.
-    """
-
-    def __init__(self, client_id: int, body_id: int | None, link_index: int,
-                 link_T_marker: NDArray[np.float64], dictionary: cv2.aruco.Dictionary,
-                 marker_id: int, side_m: float, *, border_cells: int = 1,
-                 cell_px: int = 16) -> None:
-        if not side_m > 0:
-            raise ConfigError(f"marker side_m must be > 0, got {side_m}")
-        self.client_id = client_id
-        self.body_id = body_id
-        self.link_index = link_index
-        self.link_T_marker = as_transform(link_T_marker, "link_T_marker")
-        self.marker_id = marker_id
-        self.side_m = side_m
-        texture = marker_texture(dictionary, marker_id, cell_px, border_cells)
-        cells = dictionary.markerSize + 2
-        half = 0.5 * side_m * (cells + 2 * border_cells) / cells
-        self.marker_body = _textured_quad(client_id, half, texture)
-        # tells the cameras in this client where fine detail is (RGBDCamera.detail_windows)
-        _, png = cv2.imencode(".png", cv2.cvtColor(texture, cv2.COLOR_RGB2BGR))
-        spec = {"half_m": half, "outline_half_m": 0.5 * side_m,
-                "texture_png": base64.b64encode(png.tobytes()).decode()}
-        pb.addUserData(self.marker_body, MARKER_USER_DATA_KEY, json.dumps(spec),
-                       physicsClientId=client_id)
-        self.world_T_marker = np.eye(4)
-        if body_id is not None:
-            self.sync()
-
-    def world_T_link(self) -> NDArray[np.float64]:
-        """The pose of the attachment link's URDF frame (not its centre of mass)."""
-        if self.body_id is None:
-            raise ConfigError("a free-floating MarkerVisual has no link; use set_world_pose")
-        cid = self.client_id
-        if self.link_index == -1:
-            pos, orn = pb.getBasePositionAndOrientation(self.body_id, physicsClientId=cid)
-            info = pb.getDynamicsInfo(self.body_id, -1, physicsClientId=cid)
-            world_T_inertial = transform_from_pos_quat(pos, orn)
-            link_T_inertial = transform_from_pos_quat(info[3], info[4])
-            return world_T_inertial @ invert(link_T_inertial)
-        state = pb.getLinkState(self.body_id, self.link_index, computeForwardKinematics=True,
-                                physicsClientId=cid)
-        return transform_from_pos_quat(state[4], state[5])
-
-    def set_world_pose(self, world_T_marker: NDArray[np.float64]) -> None:
-        """Place the marker directly (free-floating use, e.g. accuracy sweeps)."""
-        self.world_T_marker = as_transform(world_T_marker, "world_T_marker")
-        pos = self.world_T_marker[:3, 3]
-        quat = Rotation.from_matrix(self.world_T_marker[:3, :3]).as_quat()
-        pb.resetBasePositionAndOrientation(self.marker_body, pos.tolist(), quat.tolist(),
-                                           physicsClientId=self.client_id)
-
-    def sync(self) -> NDArray[np.float64]:
-        """Move the marker to its link and return the new ``world_T_marker``."""
-        self.set_world_pose(self.world_T_link() @ self.link_T_marker)
-        return self.world_T_marker
-
-
-class FloatingMarkerScene:
-    """A camera at the world origin, one free-floating marker and a grey backdrop.
-
-    The accuracy sweeps and the tracker's tests use it: the marker is placed directly at
-    ``camera_T_marker`` (the world frame is the camera's optical frame), rendered with
-    the same :class:`RGBDCamera` code the cell uses. Owns its DIRECT client; use it as a
-    context manager or call ``close()``.
-    """
-
-    def __init__(self, intrinsics: CameraIntrinsics, noise: CameraNoise | None = None,
-                 rng: np.random.Generator | None = None, *,
-                 dictionary: cv2.aruco.Dictionary | None = None, marker_id: int = 42,
-                 side_m: float = 0.12, backdrop_m: float = 2.5,
-                 backdrop_grey: float = 0.45) -> None:
-        self.client_id = pb.connect(pb.DIRECT)
-        try:
-            dictionary = dictionary if dictionary is not None else aruco_dictionary(
-                "DICT_6X6_250")
-            self.camera = RGBDCamera(self.client_id, intrinsics, np.eye(4), noise, rng)
-            self.marker = MarkerVisual(self.client_id, None, -1, np.eye(4), dictionary,
-                                       marker_id, side_m)
-            half = 4.0 * backdrop_m
-            verts = [[-half, half, 0.0], [half, half, 0.0], [half, -half, 0.0],
-                     [-half, -half, 0.0]]
-            grey = [backdrop_grey, backdrop_grey, backdrop_grey, 1.0]
-            vs = pb.createVisualShape(pb.GEOM_MESH, vertices=verts, indices=[0, 3, 2, 0, 2, 1],
-                                      normals=[[0, 0, 1]] * 4, rgbaColor=grey,
-                                      physicsClientId=self.client_id)
-            # backdrop facing the camera (its +z towards -z of the optical frame)
-            self.backdrop = pb.createMultiBody(0.0, -1, vs, basePosition=[0, 0, backdrop_m],
-                                               baseOrientation=[1, 0, 0, 0],
-                                               physicsClientId=self.client_id)
-        except Exception:
-            pb.disconnect(self.client_id)
-            raise
-
-    @staticmethod
-    def random_pose(rng: np.random.Generator, distance_m: float, tilt_deg: float,
-                    lateral_fraction: float = 0.6) -> NDArray[np.float64]:
-        """A marker facing the camera, ``tilt_deg`` away from fronto-parallel about a
-        random in-plane axis, random in-plane rotation, centre at depth ``distance_m``
-        within ``lateral_fraction`` of the field of view of an Xtion-class camera."""
-        axis = rng.normal(size=2)
-        axis = np.r_[axis / np.linalg.norm(axis), 0.0]
-        rot = (Rotation.from_rotvec(axis * np.radians(tilt_deg))
-               * Rotation.from_euler("x", 180.0, degrees=True)
-               * Rotation.from_euler("z", rng.uniform(0.0, 360.0), degrees=True))
-        T = np.eye(4)
-        T[:3, :3] = rot.as_matrix()
-        half_w, half_h = 0.5 * lateral_fraction * 0.56, 0.5 * lateral_fraction * 0.42
-        T[:3, 3] = [rng.uniform(-half_w, half_w) * distance_m,
-                    rng.uniform(-half_h, half_h) * distance_m, distance_m]
-        return T
-
-    def render(self, camera_T_marker: NDArray[np.float64], **tags: Any) -> RGBDFrame:
-        self.marker.set_world_pose(camera_T_marker)
-        return self.camera.render(**tags)
-
-    def close(self) -> None:
-        self.camera.close()
-        if pb.isConnected(self.client_id):
-            pb.disconnect(self.client_id)
-
-    def __enter__(self) -> FloatingMarkerScene:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()

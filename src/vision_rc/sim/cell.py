@@ -1,4 +1,4 @@
-"""The simulated robot cell: the "real robot + camera" of DESIGN section 2.
+"""The simulated robot cell: the "real robot + camera" of docs/architecture.md §2.
 
 One PyBullet DIRECT client holds the true robot (joint placement errors, payload), driven
 through :mod:`vision_rc.sim.drive` (motor inertia, elastic transmission, the robot's own
@@ -17,10 +17,9 @@ The interface is the one of a real controller's external-control option:
   :class:`~vision_rc.errors.FaultError` (recorded in :attr:`Cell.faults`).
 * :meth:`Cell.encoders` are the motor-side positions (quantised, optionally noisy);
   :meth:`Cell.link_positions` and :meth:`Cell.truth` are the truth, for scoring only.
-* The camera: :meth:`Cell.render` renders an RGB-D frame now (through
-  :mod:`vision_rc.sim.camera`), :meth:`Cell.trigger_at` asks for a frame at a given
-  sample (the via-point instants), and the free-running rate of the cell file adds one
-  every ``1 / camera_rate_hz``; frames go to the sink set by :meth:`Cell.set_frame_sink`.
+* The camera: :meth:`Cell.render` renders an RGB-D frame of the current sample (through
+  :mod:`vision_rc.sim.camera`); when to render (the via-point instants, the free-running
+  rate) is the sim service's schedule (:mod:`vision_rc.services.sim`).
 * Measurement faults, on purpose (:class:`CameraFaults`, all off by default): a seeded
   random share of the renders shows no marker (it is moved behind the camera for that
   frame), and the true camera pose can jump once at a given sample (bumped; it stays
@@ -36,8 +35,6 @@ import shutil
 import tempfile
 import time
 from collections import deque
-from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -48,8 +45,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from vision_rc.config.calib import load_transform
 from vision_rc.config.cell import CellConfig
-from vision_rc.errors import ConfigError, FaultError, ShapeError, VisionRCError
+from vision_rc.errors import ConfigError, FaultError, ShapeError
 from vision_rc.kinematics import RobotModel
+from vision_rc.sim.cell_types import CameraFaults, CellTrace, CellTruth, SetpointError
 from vision_rc.sim.drive import JointDrives, drive_gains
 from vision_rc.sim.robot import write_true_urdf
 from vision_rc.sim.truth import SimTruth, load_sim_truth
@@ -61,64 +59,10 @@ if TYPE_CHECKING:
 __all__ = ["CameraFaults", "Cell", "CellTrace", "CellTruth", "SetpointError"]
 
 FloatArray = NDArray[np.float64]
-FrameSink = Callable[["RGBDFrame"], None]
 
 #: after a realtime underrun, how far (rad) the first setpoint of a chunk resuming the
 #: stream may be from the held one (the rc's re-entry starts exactly there)
 RESUME_TOLERANCE_RAD = 1e-9
-
-
-class SetpointError(VisionRCError, ValueError):
-    """A setpoint chunk was refused (limits, shape, continuity); nothing was buffered."""
-
-
-@dataclass(frozen=True)
-class CellTruth:
-    """The true state at one sample (scoring only; the rc never sees it)."""
-
-    sample: int
-    stamp_ns: int
-    link_positions: FloatArray
-    base_T_flange: FloatArray
-    task_T_flange: FloatArray
-    task_T_marker: FloatArray
-
-
-@dataclass(frozen=True)
-class CellTrace:
-    """Per-sample record of a :meth:`Cell.run`: row ``i`` is the state at sample
-    ``start + i`` (encoders and link angles) and the setpoint applied from it."""
-
-    start: int
-    encoders: FloatArray
-    link_positions: FloatArray
-    setpoints: FloatArray
-
-
-@dataclass(frozen=True)
-class CameraFaults:
-    """Measurement faults the cell injects (fault injection; every one off by default).
-
-    ``marker_hidden_share``: the probability that a render shows no marker (drawn per
-    render from the cell's own generator). ``bump_at_sample``: from this sample on the
-    true camera pose is ``world_T_camera @ camera_T_bumped`` (None: never bumped).
-    """
-
-    marker_hidden_share: float = 0.0
-    bump_at_sample: int | None = None
-    camera_T_bumped: FloatArray | None = None
-
-    def __post_init__(self) -> None:
-        if not 0.0 <= self.marker_hidden_share <= 1.0:
-            raise ConfigError(f"marker_hidden_share must be in [0, 1], got "
-                              f"{self.marker_hidden_share}")
-        if self.bump_at_sample is not None and self.bump_at_sample < 0:
-            raise ConfigError(f"bump_at_sample must be >= 0, got {self.bump_at_sample}")
-        if self.camera_T_bumped is not None:
-            T = np.asarray(self.camera_T_bumped, dtype=float)
-            if T.shape != (4, 4) or not np.isfinite(T).all():
-                raise ShapeError(f"camera_T_bumped must be a finite (4, 4) transform, got "
-                                 f"{T.shape}")
 
 
 class Cell:
@@ -175,12 +119,8 @@ class Cell:
         self._buffer_end = 0
         self._last_setpoint = self.home.copy()
         self._holding = False
-        self._triggers: dict[int, tuple[int | None, int | None]] = {}
-        self._sink: FrameSink | None = None
         self._camera: Any = None
         self._marker: Any = None
-        rate = config.camera_rate_hz
-        self._frame_period = round(1.0 / (rate * self.Ts)) if rate > 0 else 0
         self._wall_anchor: tuple[float, int] | None = None
         self.reset(self.home)
 
@@ -420,13 +360,9 @@ class Cell:
                                              pb.stepSimulation)
         torque_mode = pb.TORQUE_CONTROL
         chunks = self._chunks
-        next_event = self._next_frame_event(start)
         underrun: str | None = None
         for i in range(count):
             k = start + i
-            if k == next_event:
-                self._emit_frame(k)
-                next_event = self._next_frame_event(k + 1)
             while chunks and k >= chunks[0][0] + len(chunks[0][1]):
                 chunks.popleft()
             if chunks and k >= chunks[0][0]:
@@ -472,18 +408,10 @@ class Cell:
         """Motor-side joint positions at the current sample (what the encoders read)."""
         return self._reading.copy()
 
-    def motor_velocities(self) -> FloatArray:
-        """Motor-side joint velocities (rad/s, link-side units), what a drive reports."""
-        return self.drives.omega.copy()
-
     def link_positions(self) -> FloatArray:
         """True link-side joint angles at the current sample (truth, for scoring)."""
         states = pb.getJointStates(self._body, self._joints, physicsClientId=self._client)
         return np.array([s[0] for s in states])
-
-    def link_velocities(self) -> FloatArray:
-        states = pb.getJointStates(self._body, self._joints, physicsClientId=self._client)
-        return np.array([s[1] for s in states])
 
     def motor_torques(self) -> FloatArray:
         """The drive torques applied during the last sample (N m)."""
@@ -517,10 +445,10 @@ class Cell:
         from vision_rc.sim.camera import (
             CameraIntrinsics,
             CameraNoise,
-            MarkerVisual,
             RGBDCamera,
             aruco_dictionary,
         )
+        from vision_rc.sim.marker import MarkerVisual
 
         intrinsics = CameraIntrinsics.from_camera_info(self.config.camera_info)
         try:
@@ -565,32 +493,6 @@ class Cell:
         frame: RGBDFrame = self._camera.render(stamp_ns=self.stamp_ns, cycle=cycle,
                                                via_index=via_index)
         return frame
-
-    def set_frame_sink(self, sink: FrameSink | None) -> None:
-        """Where frames rendered by triggers and the free-running rate go (None: off)."""
-        self._sink = sink
-
-    def trigger_at(self, sample: int, cycle: int | None = None,
-                   via_index: int | None = None) -> None:
-        """Render a frame when the cell reaches ``sample`` (tagged ``cycle``/``via_index``)."""
-        if sample < self.sample:
-            raise ShapeError(f"trigger at sample {sample} is in the past (now {self.sample})")
-        self._triggers[int(sample)] = (cycle, via_index)
-
-    def _next_frame_event(self, k: int) -> int:
-        for stale in [s for s in self._triggers if s < k]:  # passed while no sink was set
-            del self._triggers[stale]
-        if self._sink is None:
-            return -1
-        candidates = list(self._triggers)
-        if self._frame_period:
-            candidates.append(-(-k // self._frame_period) * self._frame_period)
-        return min(candidates) if candidates else -1
-
-    def _emit_frame(self, k: int) -> None:
-        cycle, via = self._triggers.pop(k, (None, None))
-        if self._sink is not None:
-            self._sink(self.render(cycle, via))
 
     # ----------------------------------------------------------------- teardown
 
