@@ -57,9 +57,9 @@ def test_repo_launch_file_loads():
     ("[scenario]\ncycles = 0\n", "cycles must be >= 1"),
     ("[recorder]\ncompression = \"gzip\"\n", "lz4 or zstd"),
     ("[cell]\n", "not valid TOML"),
-    ("[rc]\nkP = 2.5\n", "unknown field 'kP' \\(did you mean 'kp'\\?\\)"),
+    ("[rc]\nkP = 2.5\n", "unknown field\\(s\\) \\['kP'\\] \\(did you mean 'kp' for 'kP'\\?\\)"),
     ("[scenario]\ncycels = 3\n", "did you mean 'cycles'"),
-    ("[camera]\nrate = 3\n", "unknown table \\[camera\\]"),
+    ("[camera]\nrate = 3\n", r"unknown table\(s\) or field\(s\) \['camera'\] at the top level"),
     ("[[service]]\nname = \"rc\"\nrestart = true\n", "did you mean 'restartable'"),
 ])
 def test_bad_launch_files_are_refused_naming_the_field(tmp_path, body, match):
@@ -74,6 +74,6 @@ def test_missing_file_names_it(tmp_path):
 
 def test_overrides_are_validated(tmp_path):
     launch = load_launch_file(_write(tmp_path, ""))
-    assert launch.with_overrides(T=0.2, n=20).cell_config.N == 200
+    assert launch.with_overrides({"scenario.T": 0.2, "scenario.n": 20}).cell_config.N == 200
     with pytest.raises(ConfigError, match="integer multiple"):
-        launch.with_overrides(T=0.00015)
+        launch.with_overrides({"scenario.T": 0.00015})

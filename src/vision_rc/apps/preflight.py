@@ -8,7 +8,7 @@ field and what would be right -- so a broken calibration is refused before any p
 starts, not found one service at a time. :func:`check_launch_file` does the same for a
 launch file (``services/cell.toml``) with its overrides applied.
 
-:func:`check_kp` (from :mod:`vision_rc.config.calib`) checks a learning gain against a robot's
+:func:`check_kp` (from :mod:`vision_rc.config.stability`) checks a learning gain against a robot's
 recorded loop: the :func:`~vision_rc.core.rc.stability_report` of two or more cycles run
 on it. Without one the cell file only knows the nominal range ``0 < kp < 2`` (an ideal
 loop ``H G = 1``); a new robot's lag or resonance lowers the bound, and only its
@@ -41,12 +41,6 @@ from vision_rc.errors import ConfigError
 from vision_rc.sim.truth import load_sim_truth
 
 __all__ = ["check_cell", "check_kp", "check_launch_file", "main"]
-
-#: a printed marker larger than this (m) is almost surely a side written in mm
-_MARKER_MAX_SIDE_M = 1.0
-#: distortion vector lengths OpenCV accepts
-_OPENCV_DISTORTION_SIZES = (4, 5, 8, 12, 14)
-
 
 def _collect(problems: list[str], path: Path, check: Callable[[], Any]) -> Any:
     """Run one file's check; a refusal (or a loader's crash on it) becomes a problem line."""
@@ -122,10 +116,7 @@ def check_launch_file(path: str | Path, *, truth: bool = False) -> CellConfig:
     """:func:`check_cell` on a launch file's cell config with its overrides applied."""
     from vision_rc.config.launch import load_launch_file
 
-    launch = load_launch_file(path)
-    validate_cell_config(launch.cell_config, f"{launch.path} (with its overrides of "
-                                             f"{launch.cell_config.path.name})")
-    return check_cell(launch.cell_config, truth=truth)
+    return check_cell(load_launch_file(path).cell_config, truth=truth)  # validated there
 
 
 def _is_launch_file(path: Path) -> bool:

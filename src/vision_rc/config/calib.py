@@ -22,7 +22,7 @@ import numpy as np
 import yaml
 from numpy.typing import NDArray
 
-from vision_rc.config.validate import _did_you_mean
+from vision_rc.config.validate import check_fields, finite_vector, read_yaml
 from vision_rc.errors import ConfigError
 from vision_rc.transforms import pos_quat_from_transform, transform_from_pos_quat
 
@@ -40,20 +40,6 @@ _TRANSFORM_FIELDS = ("parent", "child", "translation_m", "quaternion_xyzw")
 _MAX_TRANSLATION_M = 10.0
 
 
-def _finite_vector(value: Any, size: int, where: str, name: str) -> NDArray[np.float64]:
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"{where}: {name} must be a list of {size} numbers, got "
-                          f"{value!r}") from exc
-    if arr.shape != (size,):
-        raise ConfigError(f"{where}: {name} must be a list of {size} numbers, got "
-                          f"{value!r}")
-    if not np.all(np.isfinite(arr)):
-        raise ConfigError(f"{where}: {name} must be finite, got {value!r}")
-    return arr
-
-
 def transform_from_mapping(data: Any, where: str, parent: str | None = None,
                            child: str | None = None) -> NDArray[np.float64]:
     """``parent_T_child`` from a parsed transform mapping (layout in the module doc).
@@ -63,12 +49,8 @@ def transform_from_mapping(data: Any, where: str, parent: str | None = None,
     if not isinstance(data, dict):
         raise ConfigError(f"{where}: expected a mapping with parent, child, translation_m "
                           f"and quaternion_xyzw, got {type(data).__name__}")
-    unknown = sorted(set(data) - set(_TRANSFORM_FIELDS))
-    if unknown:
-        raise ConfigError(f"{where}: unknown field(s) {unknown}"
-                          f"{_did_you_mean(unknown, _TRANSFORM_FIELDS)}; a transform has "
-                          "parent, child, translation_m [x, y, z] (m) and quaternion_xyzw "
-                          "[x, y, z, w]")
+    check_fields(data, _TRANSFORM_FIELDS, where, "a transform has parent, child, "
+                 "translation_m [x, y, z] (m) and quaternion_xyzw [x, y, z, w]")
     for key in ("parent", "child", "translation_m", "quaternion_xyzw"):
         if key not in data:
             raise ConfigError(f"{where}: missing field {key!r} (a transform needs parent, "
@@ -76,8 +58,8 @@ def transform_from_mapping(data: Any, where: str, parent: str | None = None,
     for key, want in (("parent", parent), ("child", child)):
         if want is not None and str(data[key]) != want:
             raise ConfigError(f"{where}: field {key!r} is {data[key]!r}, expected {want!r}")
-    t = _finite_vector(data["translation_m"], 3, where, "translation_m")
-    q = _finite_vector(data["quaternion_xyzw"], 4, where, "quaternion_xyzw")
+    t = finite_vector(data["translation_m"], 3, where, "translation_m")
+    q = finite_vector(data["quaternion_xyzw"], 4, where, "quaternion_xyzw")
     if float(np.linalg.norm(t)) > _MAX_TRANSLATION_M:
         raise ConfigError(
             f"{where}: translation_m {[float(x) for x in t]} is "
@@ -101,20 +83,11 @@ def transform_to_mapping(T: NDArray[np.float64], parent: str, child: str) -> dic
             "quaternion_xyzw": [float(x) for x in q]}
 
 
-def _read_yaml(path: Path) -> Any:
-    try:
-        return yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read: {exc.strerror or exc}") from exc
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML: {exc}") from exc
-
-
 def load_transform(path: str | Path, parent: str | None = None,
                    child: str | None = None) -> NDArray[np.float64]:
     """Read ``parent_T_child`` from a transform YAML file."""
     p = Path(path)
-    return transform_from_mapping(_read_yaml(p), str(p), parent, child)
+    return transform_from_mapping(read_yaml(p), str(p), parent, child)
 
 
 def save_transform(path: str | Path, T: NDArray[np.float64], parent: str, child: str,

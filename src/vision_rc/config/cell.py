@@ -13,18 +13,16 @@ against its recorded stability report (:mod:`vision_rc.config.stability`).
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from vision_rc.config.calib import _finite_vector, resolve_urdf
+from vision_rc.config.calib import resolve_urdf
 from vision_rc.config.paths import DEFAULT_CELL_FILE
 from vision_rc.config.stability import check_kp, load_stability_report
-from vision_rc.config.validate import _did_you_mean, _get
+from vision_rc.config.validate import check_tables, field, finite_vector, read_toml, table
 from vision_rc.errors import ConfigError
 
 __all__ = [
@@ -88,25 +86,16 @@ class CellConfig:
 
 #: the cell file's tables and their fields (anything else is refused: a typo would
 #: otherwise fall back to a default without a word)
-_CELL_FIELDS: dict[str, frozenset[str]] = {
-    "robot": frozenset({"urdf", "flange_link", "home"}),
-    "timing": frozenset({"Ts"}),
-    "scenario": frozenset({"n", "T"}),
-    "rc": frozenset({"degree", "kp", "r", "stability_report"}),
-    "sim": frozenset({"mode", "camera_rate_hz", "encoder"}),
-    "sim.encoder": frozenset({"resolution_rad", "noise_rad"}),
-    "files": frozenset({"base_T_camera", "camera_T_task", "flange_T_marker", "camera_info",
-                        "marker", "sim_truth"}),
+_CELL_FIELDS: dict[str, tuple[str, ...]] = {
+    "robot": ("flange_link", "home", "urdf"),
+    "timing": ("Ts",),
+    "scenario": ("T", "n"),
+    "rc": ("degree", "kp", "r", "stability_report"),
+    "sim": ("camera_rate_hz", "encoder", "mode"),
+    "sim.encoder": ("noise_rad", "resolution_rad"),
+    "files": ("base_T_camera", "camera_T_task", "camera_info", "flange_T_marker", "marker",
+              "sim_truth"),
 }
-
-
-def _check_known(table: dict[str, Any], name: str, where: str) -> None:
-    known = _CELL_FIELDS[name]
-    unknown = sorted(k for k in table if k not in known and not (name == "sim" and k == "encoder"))
-    if unknown:
-        raise ConfigError(f"{where} [{name}]: unknown field(s) {unknown}"
-                          f"{_did_you_mean(unknown, known)}; [{name}] takes "
-                          f"{', '.join(sorted(known))}")
 
 
 def _knot_span_hint(T: float, Ts: float) -> str:
@@ -189,60 +178,42 @@ def validate_cell_config(cfg: CellConfig, where: str | None = None) -> None:
 def load_cell_config(path: str | Path = DEFAULT_CELL_FILE) -> CellConfig:
     """Load and validate a cell TOML file (checks: :func:`validate_cell_config`)."""
     p = Path(path).resolve()
-    try:
-        data = tomllib.loads(p.read_text())
-    except OSError as exc:
-        raise ConfigError(f"{p}: cannot read: {exc.strerror or exc}") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{p}: not valid TOML: {exc}") from exc
+    data = read_toml(p)
     base = p.parent
     where = str(p)
-    unknown_tables = sorted(k for k in data if k not in _CELL_FIELDS)
-    if unknown_tables:
-        raise ConfigError(f"{where}: unknown table(s) or field(s) {unknown_tables} at the top "
-                          f"level{_did_you_mean(unknown_tables, _CELL_FIELDS)}; a cell file "
-                          "has the tables "
-                          f"{', '.join(f'[{t}]' for t in _CELL_FIELDS if '.' not in t)}")
-
-    def table(name: str) -> dict[str, Any]:
-        value = data.get(name, {})
-        if not isinstance(value, dict):
-            raise ConfigError(f"{where}: [{name}] must be a table")
-        _check_known(value, name, where)
-        return value
-
-    robot, timing, scenario, rc = table("robot"), table("timing"), table("scenario"), table("rc")
-    sim, files = table("sim"), table("files")
-    urdf = resolve_urdf(_get(robot, "urdf", str, f"{where} [robot]"), base,
+    check_tables(data, _CELL_FIELDS, where, "a cell file")
+    robot, timing, scenario, rc = (table(data, name, where)
+                                   for name in ("robot", "timing", "scenario", "rc"))
+    sim, files = table(data, "sim", where), table(data, "files", where)
+    urdf = resolve_urdf(field(robot, "urdf", str, f"{where} [robot]"), base,
                         f"{where} [robot] urdf")
-    flange = _get(robot, "flange_link", str, f"{where} [robot]")
-    home_raw = _get(robot, "home", list, f"{where} [robot]", None)
+    flange = field(robot, "flange_link", str, f"{where} [robot]")
+    home_raw = field(robot, "home", list, f"{where} [robot]", None)
     home = None
     if home_raw is not None:
-        home = _finite_vector(home_raw, len(home_raw), f"{where} [robot]", "home")
-    Ts = float(_get(timing, "Ts", (int, float), f"{where} [timing]", 0.001))
-    T = float(_get(scenario, "T", (int, float), f"{where} [scenario]", 0.5))
-    n = _get(scenario, "n", int, f"{where} [scenario]", 60)
-    degree = _get(rc, "degree", int, f"{where} [rc]", 3)
-    kp = float(_get(rc, "kp", (int, float), f"{where} [rc]", 1.0))
-    r = _get(rc, "r", int, f"{where} [rc]", 4)
-    mode = _get(sim, "mode", str, f"{where} [sim]", "lockstep")
-    rate = float(_get(sim, "camera_rate_hz", (int, float), f"{where} [sim]", 0.0))
+        home = finite_vector(home_raw, len(home_raw), f"{where} [robot]", "home")
+    Ts = float(field(timing, "Ts", (int, float), f"{where} [timing]", 0.001))
+    T = float(field(scenario, "T", (int, float), f"{where} [scenario]", 0.5))
+    n = field(scenario, "n", int, f"{where} [scenario]", 60)
+    degree = field(rc, "degree", int, f"{where} [rc]", 3)
+    kp = float(field(rc, "kp", (int, float), f"{where} [rc]", 1.0))
+    r = field(rc, "r", int, f"{where} [rc]", 4)
+    mode = field(sim, "mode", str, f"{where} [sim]", "lockstep")
+    rate = float(field(sim, "camera_rate_hz", (int, float), f"{where} [sim]", 0.0))
     enc = sim.get("encoder", {})
     if not isinstance(enc, dict):
         raise ConfigError(f"{where}: [sim.encoder] must be a table")
-    _check_known(enc, "sim.encoder", where)
+    w_enc = f"{where} [sim.encoder]"
     encoder = EncoderConfig(
-        resolution_rad=float(_get(enc, "resolution_rad", (int, float), f"{where} [sim.encoder]",
-                                  0.0)),
-        noise_rad=float(_get(enc, "noise_rad", (int, float), f"{where} [sim.encoder]", 0.0)))
+        resolution_rad=float(field(enc, "resolution_rad", (int, float), w_enc, 0.0)),
+        noise_rad=float(field(enc, "noise_rad", (int, float), w_enc, 0.0)))
 
     def file(key: str, default: str) -> Path:
-        name = _get(files, key, str, f"{where} [files]", default)
+        name = field(files, key, str, f"{where} [files]", default)
         fp = Path(name)
         return fp if fp.is_absolute() else base / fp
 
-    report_name = _get(rc, "stability_report", str, f"{where} [rc]", None)
+    report_name = field(rc, "stability_report", str, f"{where} [rc]", None)
     report_path = None
     if report_name is not None:
         report_path = Path(report_name) if Path(report_name).is_absolute() else base / report_name

@@ -11,10 +11,9 @@ sample is via-point ``i`` of cycle ``j``.
 from __future__ import annotations
 
 import dataclasses
-import difflib
+import json
 import math
-import tomllib
-from collections.abc import Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -24,6 +23,15 @@ from numpy.typing import NDArray
 
 from vision_rc.config.calib import load_transform
 from vision_rc.config.cell import CellConfig, load_cell_config, validate_cell_config
+from vision_rc.config.validate import (
+    apply_overrides,
+    check_fields,
+    check_tables,
+    field,
+    number,
+    read_toml,
+    table,
+)
 from vision_rc.errors import ConfigError
 from vision_rc.task.path import Task
 from vision_rc.task.schedule import Schedule
@@ -31,6 +39,8 @@ from vision_rc.wire.messages import DEFAULT_CELL_NAME
 from vision_rc.wire.transport import DEFAULT_ENTRY, TransportConfig
 
 __all__ = [
+    "CLI_OVERRIDES",
+    "LAUNCH_FIELDS",
     "SERVICE_NAMES",
     "STOP_ORDER",
     "FaultInjection",
@@ -38,6 +48,7 @@ __all__ = [
     "RcSafety",
     "ServiceSpec",
     "load_launch_file",
+    "with_cli_overrides",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -174,54 +185,80 @@ class LaunchFile:
         return {"scenario": self.scenario, "space": "workspace", "degree": cfg.degree,
                 "n": cfg.n, "T": cfg.T, "Ts": cfg.Ts, "kp": cfg.kp, "seed": self.seed}
 
-    def with_overrides(self, **changes: Any) -> LaunchFile:
-        """A copy with cell-config fields changed (n, T, degree, kp, mode, camera_rate_hz)."""
-        cell_changes = {k: v for k, v in changes.items()
-                        if k in {f.name for f in dataclasses.fields(CellConfig)}}
-        own = {k: v for k, v in changes.items() if k not in cell_changes}
-        cfg = dataclasses.replace(self.cell_config, **cell_changes)
-        _check_cell(cfg, str(self.path))
-        return dataclasses.replace(self, cell_config=cfg, **own)
+    def with_overrides(self, overrides: Mapping[str, Any]) -> LaunchFile:
+        """This launch file with ``overrides`` applied, validated as if the file held them.
+
+        Keys are ``"table.field"`` (``{"rc.kp": 0.5, "faults.marker_hidden_share": 0.2}``)
+        or ``"service"`` with a list of tables; ``None`` removes a field (its default
+        applies); relative paths are relative to the file. An unknown table or field is
+        refused with the closest known one. The copy is parsed from :attr:`raw`: a change
+        made in code with ``dataclasses.replace`` does not carry over.
+        """
+        if not overrides:
+            return self
+        data = apply_overrides(self.raw, overrides, LAUNCH_FIELDS, str(self.path))
+        return _parse(data, self.path)
+
+    def write(self, path: str | Path) -> Path:
+        """Write :attr:`raw` (the file with its overrides) as a launch file at ``path``,
+        its relative paths made absolute, so that processes started on it (``vision-rc
+        launch``) read this launch file."""
+        data = {name: dict(value) if isinstance(value, dict) else value
+                for name, value in self.raw.items()}
+        for name, key in _PATH_FIELDS:
+            value = data.get(name, {}).get(key)
+            if isinstance(value, str) and not Path(value).is_absolute():
+                data[name][key] = str(self.path.parent / value)
+        out = Path(path)
+        out.write_text(_toml_text(data))
+        return out
 
 
-def _get(table: dict[str, Any], key: str, kinds: tuple[type, ...], where: str,
-         default: Any) -> Any:
-    value = table.get(key, default)
-    if value is default:
-        return value
-    if isinstance(value, bool) and bool not in kinds:
-        raise ConfigError(f"{where}: field {key!r} must be {'/'.join(k.__name__ for k in kinds)}"
-                          f", got {value!r}")
-    if not isinstance(value, kinds):
-        raise ConfigError(f"{where}: field {key!r} must be {'/'.join(k.__name__ for k in kinds)}"
-                          f", got {value!r}")
-    return value
+#: the launch file's fields that hold a path relative to the file
+_PATH_FIELDS = (("cell", "config"), ("cell", "zenoh_config"), ("rc", "learned"),
+                ("rc", "save_learned"))
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        return repr(value)
+    if isinstance(value, str):
+        return json.dumps(value)  # a TOML basic string
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise ConfigError(f"cannot write {value!r} to a launch file (a number, a string, a bool "
+                      "or a list of them)")
+
+
+def _toml_text(data: Mapping[str, Any]) -> str:
+    """A launch file's TOML text: its tables, then its arrays of tables."""
+    lines: list[str] = []
+    arrays = {k: v for k, v in data.items() if isinstance(v, list)}
+    for name, value in data.items():
+        if isinstance(value, dict):
+            lines += [f"[{name}]", *(f"{k} = {_toml_value(v)}" for k, v in value.items()), ""]
+    for name, entries in arrays.items():
+        for entry in entries:
+            lines += [f"[[{name}]]", *(f"{k} = {_toml_value(v)}" for k, v in entry.items()), ""]
+    return "\n".join(lines)
 
 
 def _check_cell(cfg: CellConfig, where: str) -> None:
-    """The cell file's own checks (validate_cell_config) on the overridden config,
-    then what the services need on top."""
+    """The cell file's own checks on the overridden config, then the one the services
+    need on top: enough via-points for the rc to send setpoints ahead of the errors."""
     validate_cell_config(cfg, f"{where} (with its overrides of {cfg.path.name})")
-    N = cfg.T / cfg.Ts
-    if not (cfg.T > 0 and abs(N - round(N)) < 1e-9 and round(N) >= 1):
-        raise ConfigError(f"{where}: T = {cfg.T} s must be a positive integer multiple of "
-                          f"Ts = {cfg.Ts} s (T/Ts = {N})")
-    if cfg.degree < 1 or cfg.degree % 2 == 0:
-        raise ConfigError(f"{where}: degree must be odd (3 or 5), got {cfg.degree}")
     m = (cfg.degree + 1) // 2
     if cfg.n <= cfg.r + m + 1:
         raise ConfigError(f"{where}: n = {cfg.n} via-points is too few for r = {cfg.r} and "
                           f"degree {cfg.degree}; the rc needs n > r + m + 1 = {cfg.r + m + 1} "
                           "to send setpoints ahead of the errors it waits for")
-    if not cfg.kp > 0:
-        raise ConfigError(f"{where}: kp must be > 0, got {cfg.kp}")
-    if cfg.mode not in {"lockstep", "realtime"}:
-        raise ConfigError(f"{where}: mode must be 'lockstep' or 'realtime', got {cfg.mode!r}")
 
 
 #: every table and field a launch file may hold (anything else is refused: a typo such as
 #: ``kP`` must not fall back to the default silently)
-KNOWN_FIELDS: dict[str, tuple[str, ...]] = {
+LAUNCH_FIELDS: dict[str, tuple[str, ...]] = {
     "cell": ("name", "config", "entry", "zenoh_config", "seed", "startup_timeout_s"),
     "scenario": ("name", "n", "T", "scale", "lead_in_s", "warm_up_s", "cycles"),
     "rc": ("degree", "kp", "r", "error_timeout_s", "max_deviation_m", "max_deviation_deg",
@@ -236,124 +273,112 @@ KNOWN_FIELDS: dict[str, tuple[str, ...]] = {
 }
 
 
-def _suggest(name: str, known: Sequence[str]) -> str:
-    close = difflib.get_close_matches(name, known, n=1) or [
-        k for k in known if k.lower() == name.lower()]
-    return f" (did you mean {close[0]!r}?)" if close else ""
-
-
-def _check_known_fields(table_: dict[str, Any], known: Sequence[str], where: str) -> None:
-    for name in table_:
-        if name not in known:
-            raise ConfigError(f"{where}: unknown field {name!r}{_suggest(name, known)}; "
-                              f"expected one of {', '.join(known)}")
-
-
-def _check_known(data: dict[str, Any], known: dict[str, tuple[str, ...]], where: str) -> None:
-    for name, value in data.items():
-        if name not in known:
-            raise ConfigError(f"{where}: unknown table [{name}]{_suggest(name, list(known))}; "
-                              f"expected one of {', '.join(f'[{k}]' for k in known)}")
-        if name != "service" and isinstance(value, dict):
-            _check_known_fields(value, known[name], f"{where} [{name}]")
-
-
-#: launch-file fields a command line may override (argparse ``dest`` names)
-CLI_OVERRIDES = ("n", "T", "degree", "kp", "mode", "camera_rate_hz", "seed", "lead_in_s",
-                 "warm_up_s", "cell", "entry", "zenoh_config")
+#: launch-file fields a command line may override: argparse ``dest`` -> ``"table.field"``
+CLI_OVERRIDES: dict[str, str] = {
+    "n": "scenario.n", "T": "scenario.T", "degree": "rc.degree", "kp": "rc.kp",
+    "mode": "sim.mode", "camera_rate_hz": "sim.camera_rate_hz", "seed": "cell.seed",
+    "lead_in_s": "scenario.lead_in_s", "warm_up_s": "scenario.warm_up_s", "cell": "cell.name",
+    "entry": "cell.entry", "zenoh_config": "cell.zenoh_config"}
 
 
 def with_cli_overrides(launch: LaunchFile, args: Any) -> LaunchFile:
-    """``launch`` with every :data:`CLI_OVERRIDES` field ``args`` sets (None = not set)."""
-    changes = {name: value for name in CLI_OVERRIDES
-               if (value := getattr(args, name, None)) is not None}
-    return launch.with_overrides(**changes) if changes else launch
+    """``launch`` with every :data:`CLI_OVERRIDES` field ``args`` sets (None = not set).
 
-
-def load_launch_file(path: str | Path = DEFAULT_LAUNCH_FILE) -> LaunchFile:
-    """Read and validate a launch file; paths in it are relative to the file."""
-    p = Path(path).resolve()
-    where = str(p)
-    try:
-        data = tomllib.loads(p.read_text())
-    except OSError as exc:
-        raise ConfigError(f"{p}: cannot read the launch file: {exc.strerror or exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{p}: not valid TOML: {exc}") from None
-
-    def table(name: str) -> dict[str, Any]:
-        value = data.get(name, {})
-        if not isinstance(value, dict):
-            raise ConfigError(f"{where}: [{name}] must be a table")
-        return value
-
-    _check_known(data, KNOWN_FIELDS, where)
-    cell_t, scen_t, rc_t, sim_t = table("cell"), table("scenario"), table("rc"), table("sim")
-    rec_t = table("recorder")
-    cell_file = _get(cell_t, "config", (str,), f"{where} [cell]", "../calib/cell.toml")
-    cell_path = Path(cell_file) if Path(cell_file).is_absolute() else p.parent / cell_file
-    cfg = load_cell_config(cell_path)
-    overrides: dict[str, Any] = {}
-    for key_, kinds, table_ in (("n", (int,), scen_t), ("T", (int, float), scen_t),
-                                ("degree", (int,), rc_t), ("kp", (int, float), rc_t),
-                                ("r", (int,), rc_t), ("mode", (str,), sim_t),
-                                ("camera_rate_hz", (int, float), sim_t)):
-        value = _get(table_, key_, kinds, f"{where}", None)
+    A path on the command line is relative to the working directory, not to the file.
+    """
+    changes: dict[str, Any] = {}
+    for name, key in CLI_OVERRIDES.items():
+        value = getattr(args, name, None)
         if value is not None:
-            overrides[key_] = float(value) if float in kinds else value
-    cfg = dataclasses.replace(cfg, **overrides)
-    _check_cell(cfg, where)
+            changes[key] = str(Path(value).absolute()) if key == "cell.zenoh_config" else value
+    return launch.with_overrides(changes)
 
-    zcfg = _get(cell_t, "zenoh_config", (str,), f"{where} [cell]", None)
-    zpath = None if zcfg is None else (Path(zcfg) if Path(zcfg).is_absolute()
-                                       else p.parent / zcfg)
-    services = []
+
+def load_launch_file(path: str | Path = DEFAULT_LAUNCH_FILE,
+                     overrides: Mapping[str, Any] | None = None) -> LaunchFile:
+    """Read and validate a launch file; paths in it are relative to the file.
+
+    ``overrides`` change fields before validation (see :meth:`LaunchFile.with_overrides`).
+    """
+    p = Path(path).resolve()
+    data = read_toml(p, "the launch file")
+    if overrides:
+        data = apply_overrides(data, overrides, LAUNCH_FIELDS, str(p))
+    return _parse(data, p)
+
+
+def _services(data: dict[str, Any], where: str) -> tuple[ServiceSpec, ...]:
     raw_services = data.get("service", [])
     if not isinstance(raw_services, list):
         raise ConfigError(f"{where}: [[service]] must be an array of tables")
+    services = []
     for i, entry in enumerate(raw_services):
         w = f"{where} [[service]] #{i + 1}"
         if not isinstance(entry, dict):
             raise ConfigError(f"{w}: must be a table")
-        _check_known_fields(entry, KNOWN_FIELDS["service"], w)
-        name = _get(entry, "name", (str,), w, None)
+        check_fields(entry, LAUNCH_FIELDS["service"], w,
+                     f"[[service]] takes {', '.join(LAUNCH_FIELDS['service'])}")
+        name = field(entry, "name", str, w, None)
         if name not in SERVICE_NAMES:
             raise ConfigError(f"{w}: name {name!r}; expected one of {', '.join(SERVICE_NAMES)}")
-        args = _get(entry, "args", (list,), w, [])
-        services.append(ServiceSpec(name, bool(_get(entry, "required", (bool,), w, True)),
-                                    bool(_get(entry, "restartable", (bool,), w, False)),
+        args = field(entry, "args", list, w, [])
+        services.append(ServiceSpec(name, bool(field(entry, "required", bool, w, True)),
+                                    bool(field(entry, "restartable", bool, w, False)),
                                     tuple(str(a) for a in args),
-                                    bool(_get(entry, "remote", (bool,), w, False))))
+                                    bool(field(entry, "remote", bool, w, False))))
     if len({s.name for s in services}) != len(services):
         raise ConfigError(f"{where}: a service is named twice in [[service]]")
-    if not services:
-        services = [ServiceSpec(name) for name in SERVICE_NAMES]
+    return tuple(services) or tuple(ServiceSpec(name) for name in SERVICE_NAMES)
 
-    def number(table_: dict[str, Any], key_: str, default: float, where_: str,
-               minimum: float = 0.0) -> float:
-        value = float(_get(table_, key_, (int, float), where_, default))
-        if not (math.isfinite(value) and value >= minimum):
-            raise ConfigError(f"{where_}: {key_} must be a number >= {minimum}, got {value}")
-        return value
 
-    seed = _get(cell_t, "seed", (int,), f"{where} [cell]", 0)
-    cycles = _get(scen_t, "cycles", (int,), f"{where} [scenario]", 5)
+def _cell_config(data: dict[str, Any], p: Path) -> CellConfig:
+    """The cell file the launch file names, with the launch file's overrides of it."""
+    where = str(p)
+    cell_file = field(table(data, "cell", where), "config", str, f"{where} [cell]",
+                      "../calib/cell.toml")
+    cell_path = Path(cell_file) if Path(cell_file).is_absolute() else p.parent / cell_file
+    cfg = load_cell_config(cell_path)
+    overrides: dict[str, Any] = {}
+    for key_, kinds, name in (("n", (int,), "scenario"), ("T", (int, float), "scenario"),
+                              ("degree", (int,), "rc"), ("kp", (int, float), "rc"),
+                              ("r", (int,), "rc"), ("mode", (str,), "sim"),
+                              ("camera_rate_hz", (int, float), "sim")):
+        value = field(table(data, name, where), key_, kinds, f"{where} [{name}]", None)
+        if value is not None:
+            overrides[key_] = float(value) if float in kinds else value
+    cfg = dataclasses.replace(cfg, **overrides)
+    _check_cell(cfg, where)
+    return cfg
+
+
+def _parse(data: dict[str, Any], p: Path) -> LaunchFile:
+    """A :class:`LaunchFile` from the parsed (and overridden) document ``data``."""
+    where = str(p)
+    check_tables(data, LAUNCH_FIELDS, where, "a launch file", arrays=("service",))
+    cell_t, scen_t, rc_t, sim_t = (table(data, name, where)
+                                   for name in ("cell", "scenario", "rc", "sim"))
+    rec_t = table(data, "recorder", where)
+    cfg = _cell_config(data, p)
+    zcfg = field(cell_t, "zenoh_config", str, f"{where} [cell]", None)
+    zpath = None if zcfg is None else (Path(zcfg) if Path(zcfg).is_absolute()
+                                       else p.parent / zcfg)
+    services = _services(data, where)
+    seed = field(cell_t, "seed", int, f"{where} [cell]", 0)
+    cycles = field(scen_t, "cycles", int, f"{where} [scenario]", 5)
     if cycles < 1:
         raise ConfigError(f"{where} [scenario]: cycles must be >= 1, got {cycles}")
-    compression = _get(rec_t, "compression", (str,), f"{where} [recorder]", "zstd")
+    compression = field(rec_t, "compression", str, f"{where} [recorder]", "zstd")
     if compression not in {"lz4", "zstd"}:
         raise ConfigError(f"{where} [recorder]: compression {compression!r}; expected lz4 or "
                           "zstd")
-    safety = _safety(rc_t, p, f"{where} [rc]", number)
-    faults = _faults(table("faults"), f"{where} [faults]", number)
     lf = LaunchFile(
         path=p,
-        cell=_get(cell_t, "name", (str,), f"{where} [cell]", DEFAULT_CELL_NAME),
-        entry=_get(cell_t, "entry", (str,), f"{where} [cell]", DEFAULT_ENTRY),
+        cell=field(cell_t, "name", str, f"{where} [cell]", DEFAULT_CELL_NAME),
+        entry=field(cell_t, "entry", str, f"{where} [cell]", DEFAULT_ENTRY),
         zenoh_config=zpath,
         cell_config=cfg,
         seed=seed,
-        scenario=_get(scen_t, "name", (str,), f"{where} [scenario]", "workspace"),
+        scenario=field(scen_t, "name", str, f"{where} [scenario]", "workspace"),
         scale=number(scen_t, "scale", 1.0, f"{where} [scenario]", 1e-6),
         lead_in_s=number(scen_t, "lead_in_s", 2.0, f"{where} [scenario]", 0.0),
         warm_up_s=number(scen_t, "warm_up_s", 1.0, f"{where} [scenario]", 0.0),
@@ -362,10 +387,10 @@ def load_launch_file(path: str | Path = DEFAULT_LAUNCH_FILE) -> LaunchFile:
         startup_timeout_s=number(cell_t, "startup_timeout_s", 60.0, f"{where} [cell]", 1.0),
         truth_rate_hz=number(sim_t, "truth_rate_hz", 50.0, f"{where} [sim]", 0.0),
         compression=compression,
-        services=tuple(services),
+        services=services,
         raw=data,
-        safety=safety,
-        faults=faults,
+        safety=_safety(rc_t, p, f"{where} [rc]"),
+        faults=_faults(table(data, "faults", where), f"{where} [faults]"),
     )
     lf.transport  # noqa: B018 -- validates cell name and entry endpoint
     return lf
@@ -386,13 +411,13 @@ def _vector(table_: dict[str, Any], key_: str, size: int, where: str) -> tuple[f
 
 
 def _path(table_: dict[str, Any], key_: str, base: Path, where: str) -> Path | None:
-    value = _get(table_, key_, (str,), where, None)
+    value = field(table_, key_, str, where, None)
     if value is None:
         return None
     return Path(value) if Path(value).is_absolute() else base.parent / value
 
 
-def _safety(rc_t: dict[str, Any], p: Path, where: str, number: Any) -> RcSafety:
+def _safety(rc_t: dict[str, Any], p: Path, where: str) -> RcSafety:
     acc = rc_t.get("joint_acceleration_limit")
     if acc is not None:
         size = len(acc) if isinstance(acc, list) else 1
@@ -402,8 +427,8 @@ def _safety(rc_t: dict[str, Any], p: Path, where: str, number: Any) -> RcSafety:
                               f"got {acc!r}")
     else:
         limits = None
-    patience = _get(rc_t, "divergence_patience", (int,), where, 2)
-    persist = _get(rc_t, "step_persist", (int,), where, 4)
+    patience = field(rc_t, "divergence_patience", (int,), where, 2)
+    persist = field(rc_t, "step_persist", (int,), where, 4)
     if patience < 1:
         raise ConfigError(f"{where}: divergence_patience must be >= 1 cycle, got {patience}")
     if persist < 2:
@@ -418,12 +443,12 @@ def _safety(rc_t: dict[str, Any], p: Path, where: str, number: Any) -> RcSafety:
         gate_rotation_rad=math.radians(number(rc_t, "outlier_gate_deg", 2.0, where, 1e-6)),
         step_persist=persist,
         learned=_path(rc_t, "learned", p, where),
-        learning=bool(_get(rc_t, "learning", (bool,), where, True)),
+        learning=bool(field(rc_t, "learning", (bool,), where, True)),
         save_learned=_path(rc_t, "save_learned", p, where),
     )
 
 
-def _faults(f_t: dict[str, Any], where: str, number: Any) -> FaultInjection:
+def _faults(f_t: dict[str, Any], where: str) -> FaultInjection:
     hidden = number(f_t, "marker_hidden_share", 0.0, where, 0.0)
     outliers = number(f_t, "tracker_outlier_share", 0.0, where, 0.0)
     for key_, share in (("marker_hidden_share", hidden), ("tracker_outlier_share", outliers)):

@@ -15,8 +15,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from vision_rc.config.calib import _finite_vector, _read_yaml, transform_from_mapping
-from vision_rc.config.validate import _did_you_mean
+from vision_rc.config.calib import transform_from_mapping
+from vision_rc.config.validate import check_fields, finite_vector, read_yaml
 from vision_rc.errors import ConfigError
 
 __all__ = [
@@ -104,11 +104,7 @@ def _dataclass_from(cls: type, data: Any, where: str) -> Any:
         raise ConfigError(f"{where}: must be a mapping of {cls.__name__} fields, got "
                           f"{data!r}")
     defaults = {f.name: getattr(cls(), f.name) for f in fields(cls)}
-    unknown = set(data) - set(defaults)
-    if unknown:
-        raise ConfigError(f"{where}: unknown field(s) {sorted(unknown)}"
-                          f"{_did_you_mean(sorted(unknown), defaults)}; known: "
-                          f"{sorted(defaults)}")
+    check_fields(data, defaults, where, f"{cls.__name__} takes {', '.join(defaults)}")
     kwargs: dict[str, Any] = {}
     for key, value in data.items():
         default = defaults[key]
@@ -116,7 +112,7 @@ def _dataclass_from(cls: type, data: Any, where: str) -> Any:
             if not isinstance(value, list):
                 raise ConfigError(f"{where}: field {key!r} must be a list of {len(default)} "
                                   f"numbers, got {value!r}")
-            arr = _finite_vector(value, len(default), where, key)
+            arr = finite_vector(value, len(default), where, key)
             kwargs[key] = tuple(float(x) for x in arr)
         elif isinstance(default, int) and not isinstance(default, bool):
             if isinstance(value, bool) or not isinstance(value, int):
@@ -135,16 +131,13 @@ def _dataclass_from(cls: type, data: Any, where: str) -> Any:
 def load_sim_truth(path: str | Path) -> SimTruth:
     """Load the simulator's truth file (``calib/sim_truth.yaml``)."""
     p = Path(path)
-    data = _read_yaml(p)
+    data = read_yaml(p)
     where = str(p)
     if not isinstance(data, dict):
         raise ConfigError(f"{where}: expected a mapping")
-    known = {"base_T_camera", "flange_T_marker", "joint_placement", "payload", "drive",
-             "gravity"}
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise ConfigError(f"{where}: unknown field(s) {unknown}{_did_you_mean(unknown, known)}; "
-                          f"the sim truth has {', '.join(sorted(known))}")
+    known = ("base_T_camera", "drive", "flange_T_marker", "gravity", "joint_placement",
+             "payload")
+    check_fields(data, known, where, f"the sim truth has {', '.join(known)}")
     for key in ("base_T_camera", "flange_T_marker"):
         if key not in data:
             raise ConfigError(f"{where}: missing field {key!r} (the true transform)")
