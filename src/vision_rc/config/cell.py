@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from vision_rc.config.calib import resolve_urdf
 from vision_rc.config.paths import DEFAULT_CELL_FILE
 from vision_rc.config.stability import check_kp, load_stability_report
-from vision_rc.config.validate import check_tables, field, finite_vector, read_toml, table
+from vision_rc.config.validate import check_tables, finite_vector, get_field, read_toml, table
 from vision_rc.errors import ConfigError
 
 __all__ = [
@@ -185,35 +185,35 @@ def load_cell_config(path: str | Path = DEFAULT_CELL_FILE) -> CellConfig:
     robot, timing, scenario, rc = (table(data, name, where)
                                    for name in ("robot", "timing", "scenario", "rc"))
     sim, files = table(data, "sim", where), table(data, "files", where)
-    urdf = resolve_urdf(field(robot, "urdf", str, f"{where} [robot]"), base,
+    urdf = resolve_urdf(get_field(robot, "urdf", str, f"{where} [robot]"), base,
                         f"{where} [robot] urdf")
-    flange = field(robot, "flange_link", str, f"{where} [robot]")
-    home_raw = field(robot, "home", list, f"{where} [robot]", None)
+    flange = get_field(robot, "flange_link", str, f"{where} [robot]")
+    home_raw = get_field(robot, "home", list, f"{where} [robot]", None)
     home = None
     if home_raw is not None:
         home = finite_vector(home_raw, len(home_raw), f"{where} [robot]", "home")
-    Ts = float(field(timing, "Ts", (int, float), f"{where} [timing]", 0.001))
-    T = float(field(scenario, "T", (int, float), f"{where} [scenario]", 0.5))
-    n = field(scenario, "n", int, f"{where} [scenario]", 60)
-    degree = field(rc, "degree", int, f"{where} [rc]", 3)
-    kp = float(field(rc, "kp", (int, float), f"{where} [rc]", 1.0))
-    r = field(rc, "r", int, f"{where} [rc]", 4)
-    mode = field(sim, "mode", str, f"{where} [sim]", "lockstep")
-    rate = float(field(sim, "camera_rate_hz", (int, float), f"{where} [sim]", 0.0))
+    Ts = float(get_field(timing, "Ts", (int, float), f"{where} [timing]", 0.001))
+    T = float(get_field(scenario, "T", (int, float), f"{where} [scenario]", 0.5))
+    n = get_field(scenario, "n", int, f"{where} [scenario]", 60)
+    degree = get_field(rc, "degree", int, f"{where} [rc]", 3)
+    kp = float(get_field(rc, "kp", (int, float), f"{where} [rc]", 1.0))
+    r = get_field(rc, "r", int, f"{where} [rc]", 4)
+    mode = get_field(sim, "mode", str, f"{where} [sim]", "lockstep")
+    rate = float(get_field(sim, "camera_rate_hz", (int, float), f"{where} [sim]", 0.0))
     enc = sim.get("encoder", {})
     if not isinstance(enc, dict):
         raise ConfigError(f"{where}: [sim.encoder] must be a table")
     w_enc = f"{where} [sim.encoder]"
     encoder = EncoderConfig(
-        resolution_rad=float(field(enc, "resolution_rad", (int, float), w_enc, 0.0)),
-        noise_rad=float(field(enc, "noise_rad", (int, float), w_enc, 0.0)))
+        resolution_rad=float(get_field(enc, "resolution_rad", (int, float), w_enc, 0.0)),
+        noise_rad=float(get_field(enc, "noise_rad", (int, float), w_enc, 0.0)))
 
     def file(key: str, default: str) -> Path:
-        name = field(files, key, str, f"{where} [files]", default)
+        name = get_field(files, key, str, f"{where} [files]", default)
         fp = Path(name)
         return fp if fp.is_absolute() else base / fp
 
-    report_name = field(rc, "stability_report", str, f"{where} [rc]", None)
+    report_name = get_field(rc, "stability_report", str, f"{where} [rc]", None)
     report_path = None
     if report_name is not None:
         report_path = Path(report_name) if Path(report_name).is_absolute() else base / report_name

@@ -27,7 +27,7 @@ from vision_rc.config.validate import (
     apply_overrides,
     check_fields,
     check_tables,
-    field,
+    get_field,
     number,
     read_toml,
     table,
@@ -318,14 +318,14 @@ def _services(data: dict[str, Any], where: str) -> tuple[ServiceSpec, ...]:
             raise ConfigError(f"{w}: must be a table")
         check_fields(entry, LAUNCH_FIELDS["service"], w,
                      f"[[service]] takes {', '.join(LAUNCH_FIELDS['service'])}")
-        name = field(entry, "name", str, w, None)
+        name = get_field(entry, "name", str, w, None)
         if name not in SERVICE_NAMES:
             raise ConfigError(f"{w}: name {name!r}; expected one of {', '.join(SERVICE_NAMES)}")
-        args = field(entry, "args", list, w, [])
-        services.append(ServiceSpec(name, bool(field(entry, "required", bool, w, True)),
-                                    bool(field(entry, "restartable", bool, w, False)),
+        args = get_field(entry, "args", list, w, [])
+        services.append(ServiceSpec(name, bool(get_field(entry, "required", bool, w, True)),
+                                    bool(get_field(entry, "restartable", bool, w, False)),
                                     tuple(str(a) for a in args),
-                                    bool(field(entry, "remote", bool, w, False))))
+                                    bool(get_field(entry, "remote", bool, w, False))))
     if len({s.name for s in services}) != len(services):
         raise ConfigError(f"{where}: a service is named twice in [[service]]")
     return tuple(services) or tuple(ServiceSpec(name) for name in SERVICE_NAMES)
@@ -334,7 +334,7 @@ def _services(data: dict[str, Any], where: str) -> tuple[ServiceSpec, ...]:
 def _cell_config(data: dict[str, Any], p: Path) -> CellConfig:
     """The cell file the launch file names, with the launch file's overrides of it."""
     where = str(p)
-    cell_file = field(table(data, "cell", where), "config", str, f"{where} [cell]",
+    cell_file = get_field(table(data, "cell", where), "config", str, f"{where} [cell]",
                       "../calib/cell.toml")
     cell_path = Path(cell_file) if Path(cell_file).is_absolute() else p.parent / cell_file
     cfg = load_cell_config(cell_path)
@@ -343,7 +343,7 @@ def _cell_config(data: dict[str, Any], p: Path) -> CellConfig:
                               ("degree", (int,), "rc"), ("kp", (int, float), "rc"),
                               ("r", (int,), "rc"), ("mode", (str,), "sim"),
                               ("camera_rate_hz", (int, float), "sim")):
-        value = field(table(data, name, where), key_, kinds, f"{where} [{name}]", None)
+        value = get_field(table(data, name, where), key_, kinds, f"{where} [{name}]", None)
         if value is not None:
             overrides[key_] = float(value) if float in kinds else value
     cfg = dataclasses.replace(cfg, **overrides)
@@ -359,26 +359,26 @@ def _parse(data: dict[str, Any], p: Path) -> LaunchFile:
                                    for name in ("cell", "scenario", "rc", "sim"))
     rec_t = table(data, "recorder", where)
     cfg = _cell_config(data, p)
-    zcfg = field(cell_t, "zenoh_config", str, f"{where} [cell]", None)
+    zcfg = get_field(cell_t, "zenoh_config", str, f"{where} [cell]", None)
     zpath = None if zcfg is None else (Path(zcfg) if Path(zcfg).is_absolute()
                                        else p.parent / zcfg)
     services = _services(data, where)
-    seed = field(cell_t, "seed", int, f"{where} [cell]", 0)
-    cycles = field(scen_t, "cycles", int, f"{where} [scenario]", 5)
+    seed = get_field(cell_t, "seed", int, f"{where} [cell]", 0)
+    cycles = get_field(scen_t, "cycles", int, f"{where} [scenario]", 5)
     if cycles < 1:
         raise ConfigError(f"{where} [scenario]: cycles must be >= 1, got {cycles}")
-    compression = field(rec_t, "compression", str, f"{where} [recorder]", "zstd")
+    compression = get_field(rec_t, "compression", str, f"{where} [recorder]", "zstd")
     if compression not in {"lz4", "zstd"}:
         raise ConfigError(f"{where} [recorder]: compression {compression!r}; expected lz4 or "
                           "zstd")
     lf = LaunchFile(
         path=p,
-        cell=field(cell_t, "name", str, f"{where} [cell]", DEFAULT_CELL_NAME),
-        entry=field(cell_t, "entry", str, f"{where} [cell]", DEFAULT_ENTRY),
+        cell=get_field(cell_t, "name", str, f"{where} [cell]", DEFAULT_CELL_NAME),
+        entry=get_field(cell_t, "entry", str, f"{where} [cell]", DEFAULT_ENTRY),
         zenoh_config=zpath,
         cell_config=cfg,
         seed=seed,
-        scenario=field(scen_t, "name", str, f"{where} [scenario]", "workspace"),
+        scenario=get_field(scen_t, "name", str, f"{where} [scenario]", "workspace"),
         scale=number(scen_t, "scale", 1.0, f"{where} [scenario]", 1e-6),
         lead_in_s=number(scen_t, "lead_in_s", 2.0, f"{where} [scenario]", 0.0),
         warm_up_s=number(scen_t, "warm_up_s", 1.0, f"{where} [scenario]", 0.0),
@@ -411,7 +411,7 @@ def _vector(table_: dict[str, Any], key_: str, size: int, where: str) -> tuple[f
 
 
 def _path(table_: dict[str, Any], key_: str, base: Path, where: str) -> Path | None:
-    value = field(table_, key_, str, where, None)
+    value = get_field(table_, key_, str, where, None)
     if value is None:
         return None
     return Path(value) if Path(value).is_absolute() else base.parent / value
@@ -427,8 +427,8 @@ def _safety(rc_t: dict[str, Any], p: Path, where: str) -> RcSafety:
                               f"got {acc!r}")
     else:
         limits = None
-    patience = field(rc_t, "divergence_patience", (int,), where, 2)
-    persist = field(rc_t, "step_persist", (int,), where, 4)
+    patience = get_field(rc_t, "divergence_patience", (int,), where, 2)
+    persist = get_field(rc_t, "step_persist", (int,), where, 4)
     if patience < 1:
         raise ConfigError(f"{where}: divergence_patience must be >= 1 cycle, got {patience}")
     if persist < 2:
@@ -443,7 +443,7 @@ def _safety(rc_t: dict[str, Any], p: Path, where: str) -> RcSafety:
         gate_rotation_rad=math.radians(number(rc_t, "outlier_gate_deg", 2.0, where, 1e-6)),
         step_persist=persist,
         learned=_path(rc_t, "learned", p, where),
-        learning=bool(field(rc_t, "learning", (bool,), where, True)),
+        learning=bool(get_field(rc_t, "learning", (bool,), where, True)),
         save_learned=_path(rc_t, "save_learned", p, where),
     )
 

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from vision_rc.config.validate import check_required, finite, get_field
 from vision_rc.core.rc import StabilityReport
 from vision_rc.errors import ConfigError
 
@@ -102,10 +103,8 @@ def load_stability_report(path: str | Path) -> RecordedStability:
     if not isinstance(doc, dict) or doc.get("format") != STABILITY_FORMAT:
         raise ConfigError(f"{where}: not a stability report (field 'format' must be "
                           f"{STABILITY_FORMAT!r}; write it with save_stability_report)")
-    missing = [k for k in ("degree", "r", "n", "T", "kp", "kp_max", "contraction",
-                           "frequencies", "response", "loop") if k not in doc]
-    if missing:
-        raise ConfigError(f"{where}: missing field(s) {missing}")
+    check_required(doc, ("degree", "r", "n", "T", "kp", "kp_max", "contraction",
+                         "frequencies", "response", "loop"), where)
 
     def pairs(name: str) -> NDArray[np.complex128]:
         try:
@@ -123,15 +122,10 @@ def load_stability_report(path: str | Path) -> RecordedStability:
         raise ConfigError(f"{where}: frequencies {freqs.shape}, response {response.shape} and "
                           f"loop {loop.shape} do not agree")
     for key in ("kp_max", "contraction", "T", "kp"):
-        value = doc[key]
-        if isinstance(value, bool) or not isinstance(value, (int, float)) \
-                or not math.isfinite(value):
-            raise ConfigError(f"{where}: {key} must be a finite number, got {value!r}")
+        finite(doc, key, where)
     for key in ("degree", "n"):
-        if isinstance(doc[key], bool) or not isinstance(doc[key], int):
-            raise ConfigError(f"{where}: {key} must be an integer, got {doc[key]!r}")
-    if doc["r"] is not None and (isinstance(doc["r"], bool) or not isinstance(doc["r"], int)):
-        raise ConfigError(f"{where}: r must be an integer or null, got {doc['r']!r}")
+        get_field(doc, key, int, where)
+    get_field(doc, "r", (int, type(None)), where)
     report = StabilityReport(kp_max=float(doc["kp_max"]), contraction=float(doc["contraction"]),
                              frequencies=freqs, response=response, loop=loop)
     meta = doc.get("metadata", {})

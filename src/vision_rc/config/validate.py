@@ -2,7 +2,7 @@
 
 Every loader in :mod:`vision_rc.config` (and :mod:`vision_rc.sim.truth`) reads its file
 with :func:`read_toml` / :func:`read_yaml`, refuses names it does not know with
-:func:`check_tables` / :func:`check_fields`, and takes each value with :func:`field`,
+:func:`check_tables` / :func:`check_fields`, and takes each value with :func:`get_field`,
 :func:`number` or :func:`finite_vector`. Every message names the file (``where``), the
 field, what was wrong and what would be right; an unknown name is refused with the
 closest known one (:func:`did_you_mean`), since a typo would otherwise fall back to a
@@ -32,21 +32,23 @@ __all__ = [
     "REQUIRED",
     "apply_overrides",
     "check_fields",
+    "check_required",
     "check_tables",
     "did_you_mean",
-    "field",
+    "finite",
     "finite_vector",
+    "get_field",
     "number",
     "read_toml",
     "read_yaml",
     "table",
 ]
 
-#: the ``default`` of :func:`field` for a field the file must hold
+#: the ``default`` of :func:`get_field` for a field the file must hold
 REQUIRED: Any = ...
 
 _KIND_NAMES = {int: "int", float: "float", str: "str", list: "list", bool: "bool",
-               dict: "table"}
+               dict: "table", type(None): "null"}
 
 
 def read_toml(path: Path, what: str = "") -> dict[str, Any]:
@@ -90,7 +92,8 @@ def check_fields(table_: Mapping[str, Any], known: Iterable[str], where: str,
     names = list(known)
     unknown = sorted(str(k) for k in table_ if k not in names)
     if unknown:
-        raise ConfigError(f"{where}: unknown field(s) {unknown}{did_you_mean(unknown, names)}; "
+        raise ConfigError(f"{where}: unknown field(s) {unknown}"
+                          f"{did_you_mean(unknown, names)}; "
                           f"{expected or 'known: ' + ', '.join(names)}")
 
 
@@ -132,6 +135,13 @@ def _check_table_fields(entry: Mapping[str, Any], name: str,
                                 where.rsplit(" [", 1)[0] + f" [{name}.{sub}]")
 
 
+def check_required(table_: Mapping[str, Any], keys: Iterable[str], where: str) -> None:
+    """Refuse ``table_`` unless it holds every field of ``keys`` (all missing ones named)."""
+    missing = [k for k in keys if k not in table_]
+    if missing:
+        raise ConfigError(f"{where}: missing field(s) {missing}")
+
+
 def table(data: Mapping[str, Any], name: str, where: str) -> dict[str, Any]:
     """``data[name]`` as a table (``{}`` when absent)."""
     value = data.get(name, {})
@@ -140,7 +150,7 @@ def table(data: Mapping[str, Any], name: str, where: str) -> dict[str, Any]:
     return value
 
 
-def field(table_: Mapping[str, Any], key: str, kind: type | tuple[type, ...], where: str,
+def get_field(table_: Mapping[str, Any], key: str, kind: type | tuple[type, ...], where: str,
           default: Any = REQUIRED) -> Any:
     """``table_[key]`` if it is of ``kind`` (a bool is no int), ``default`` when absent;
     a :data:`REQUIRED` field that is absent is refused."""
@@ -159,10 +169,20 @@ def field(table_: Mapping[str, Any], key: str, kind: type | tuple[type, ...], wh
 def number(table_: Mapping[str, Any], key: str, default: float, where: str,
            minimum: float = 0.0) -> float:
     """A finite number ``>= minimum`` (``default`` when absent)."""
-    value = float(field(table_, key, (int, float), where, default))
+    value = float(get_field(table_, key, (int, float), where, default))
     if not (math.isfinite(value) and value >= minimum):
         raise ConfigError(f"{where}: {key} must be a number >= {minimum}, got {value}")
     return value
+
+
+def finite(table_: Mapping[str, Any], key: str, where: str, default: Any = REQUIRED) -> float:
+    """A finite number (``default`` when absent; :data:`REQUIRED`: it must be there)."""
+    if key not in table_ and default is REQUIRED:
+        raise ConfigError(f"{where}: missing field {key!r}")
+    value = table_.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ConfigError(f"{where}: {key} must be a finite number, got {value!r}")
+    return float(value)
 
 
 def finite_vector(value: Any, size: int, where: str, name: str) -> NDArray[np.float64]:
