@@ -190,15 +190,6 @@ class PluginRC:
         self._u = _History(keep)
         self._e = _History(keep)
 
-    @property
-    def next_output(self) -> int:
-        """Sample number the next :meth:`outputs` call starts at."""
-        return self._u.end
-
-    @property
-    def next_record(self) -> int:
-        return self._e.end
-
     def outputs(self, count: int) -> FloatArray:
         """``u_rc`` for the next ``count`` samples (``count <= period - lead - q``)."""
         if count < 1 or count > self.max_block:

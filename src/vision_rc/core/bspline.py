@@ -246,10 +246,6 @@ class BSplineGenerator:
         return cls(degree, N, P.shape[1], GeneratorState(history.copy()))
 
     @property
-    def delay_knots(self) -> float:
-        return knot_delay(self.degree)
-
-    @property
     def state(self) -> GeneratorState:
         return GeneratorState(self._history.copy())
 

@@ -42,7 +42,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from functools import cached_property
 
 import numpy as np
 import scipy.linalg
@@ -314,10 +313,6 @@ class LiftedServo:
         self._AN = powers[block]
         self._R = np.concatenate([powers[block - 1 - l] @ B for l in range(block)], axis=1)
         self._ny = ny
-
-    @cached_property
-    def state_size(self) -> int:
-        return _NX
 
     def step(
         self, x0: FloatArray, setpoints: FloatArray, torques: FloatArray

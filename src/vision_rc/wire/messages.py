@@ -6,7 +6,7 @@ msg`` and ``msg.X`` reach every key, schema and message type. The pieces live by
 
 - :mod:`~vision_rc.wire.keys`: channel names, :class:`Topic` (key, schema, MCAP topic) and
   the key helpers;
-- :mod:`~vision_rc.wire.images`: RGB, depth and camera info;
+- :mod:`~vision_rc.wire.camera_messages`: RGB, depth and camera info;
 - :mod:`~vision_rc.wire.poses`: poses and the TF tree;
 - :mod:`~vision_rc.wire.scene`: the 3-D panel's point sets;
 - :mod:`~vision_rc.wire.codec`: the conversions they share;
@@ -55,6 +55,7 @@ import numpy as np
 from foxglove_schemas_protobuf.JointStates_pb2 import JointStates as FoxgloveJointStates
 
 from vision_rc.errors import DecodeError
+from vision_rc.wire.camera_messages import CameraInfo, DepthImage, RgbImage
 from vision_rc.wire.codec import (
     MAX_IMAGE_SIDE,
     MAX_POSITION_M,
@@ -72,7 +73,6 @@ from vision_rc.wire.codec import (
     stamp_to_proto,
     text,
 )
-from vision_rc.wire.images import CameraInfo, DepthImage, RgbImage
 from vision_rc.wire.keys import (
     CAMERA_DEPTH,
     CAMERA_INFO,
