@@ -9,17 +9,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-pytest.importorskip("pyrealsense2", reason="the RealSense path needs pyrealsense2")
-
-from vision_rc.camera.realsense import RealSenseSource  # noqa: E402
-from vision_rc.camera.recording import DEPTH_UNIT_M, write_recording  # noqa: E402
-from vision_rc.camera.spec import open_source  # noqa: E402
-from vision_rc.config.launch import load_launch_file  # noqa: E402
-from vision_rc.errors import ConfigError  # noqa: E402
-from vision_rc.services.tracker import tracker_config  # noqa: E402
-from vision_rc.transforms import pose_error  # noqa: E402
-from vision_rc.vision.frames import RGBDFrame  # noqa: E402
-from vision_rc.vision.tracker import Tracker  # noqa: E402
+from vision_rc.camera.realsense import RealSenseSource
+from vision_rc.camera.recording import DEPTH_UNIT_M, write_recording
+from vision_rc.camera.spec import open_source
+from vision_rc.config.launch import load_launch_file
+from vision_rc.errors import ConfigError
+from vision_rc.services.tracker import tracker_config
+from vision_rc.transforms import pose_error
+from vision_rc.vision.frames import RGBDFrame
+from vision_rc.vision.tracker import Tracker
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 
@@ -107,8 +105,9 @@ def test_a_file_that_is_not_a_recording_is_refused(tmp_path):
 
 
 def test_a_camera_info_of_another_size_is_refused_for_a_recording(recording, tmp_path):
-    from vision_rc.vision.intrinsics import CameraIntrinsics
     import yaml
+
+    from vision_rc.vision.intrinsics import CameraIntrinsics
 
     other = tmp_path / "small.yaml"
     other.write_text(yaml.safe_dump(CameraIntrinsics.from_fov(320, 240).to_camera_info()))

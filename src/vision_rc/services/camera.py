@@ -11,7 +11,8 @@ with ``vision-rc service camera --source SOURCE``; the sources and their syntax 
 An RGB-only source (``video:``) publishes no ``camera/depth``: there is none to give.
 The tracker service pairs colour with depth, so for it ``--zero-depth`` publishes an
 all-zero depth image (every pixel "no return") with each colour frame; the tracker then
-finds no depth plane and measures with the image alone (PnP).
+finds no depth plane and measures with the image alone (PnP), which cannot tell the two
+flips of a marker facing the camera apart (it refuses those as ``ambiguous_flip``).
 
 Stamps: the device's clock, mapped to the cell's with a fixed offset measured at the
 first frame (:class:`vision_rc.camera.clock.ClockMap`): ``stamp = device_ns + offset``,
@@ -155,6 +156,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                              "read instead of at their recorded rate")
     parser.add_argument("--zero-depth", action="store_true",
                         help="RGB-only source: publish an all-zero camera/depth (no return) "
-                             "with each frame, so the tracker pairs it and uses PnP alone")
+                             "with each frame, so the tracker pairs it and uses PnP alone "
+                             "(a marker facing the camera is then ambiguous)")
     parser.add_argument("--frames", type=int, help="stop after this many frames")
     return serve("camera", argv, parser, run, _options)
