@@ -20,4 +20,5 @@ SERVICES = {
     "sim": "vision_rc.services.sim",
     "tracker": "vision_rc.services.tracker",
     "rc": "vision_rc.services.rc",
+    "camera": "vision_rc.services.camera",
 }
