@@ -1,0 +1,613 @@
+"""``vision-rc adapter``: the robot-adapter contract v1 (docs/robot-adapter.md).
+
+``vision-rc adapter check --entry ENDPOINT --cell NAME [--launch-file F] [--json]`` runs
+a conformance check against a live adapter (our sim, the reference adapter, a team's
+driver) and prints one row per check: verdict, what was measured, what was expected.
+Every wait is bounded (``--timeout`` each, ``--startup-timeout`` for the token) and a
+failed wait says what it waited for. The robot is moved by one joint, a small amount,
+along a smooth profile far inside its limits, and brought back to where it started.
+Exit code 0 when every check passes, 1 when one fails, 2 for bad arguments.
+
+``vision-rc adapter serve [ARGS]`` runs the reference adapter
+(:mod:`vision_rc.adapters.kinematic`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import math
+import sys
+import threading
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass
+from enum import StrEnum
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from vision_rc.adapters.contract import (
+    CONTRACT_VERSION,
+    MIN_JOINT_STATE_RATE_HZ,
+    ROBOT_TOKEN,
+    STATUS_HEARTBEAT_S,
+    Refusal,
+)
+from vision_rc.config.launch import DEFAULT_LAUNCH_FILE, load_launch_file
+from vision_rc.errors import ConfigError, DecodeError
+from vision_rc.kinematics import RobotModel
+from vision_rc.wire import messages as msg
+from vision_rc.wire.status import Health, Mode
+from vision_rc.wire.transport import TransportConfig, ZenohTransport
+
+__all__ = ["Check", "Conformance", "Outcome", "Probe", "Row", "main"]
+
+FloatArray = NDArray[np.float64]
+
+#: the test move: this far (rad) on one joint and back, over this long (s)
+MOVE_RAD, MOVE_S = 0.05, 1.0
+#: every chunk starts with this much hold (s): a realtime adapter whose clock has run on
+#: since its last status takes the chunk from the sample it needs (the overlap rule)
+PREFIX_S, TAIL_S = 0.5, 0.3
+#: how long (s of the checker's clock) the hold on an underrun and a refusal are watched
+WATCH_S = 1.0
+DEGREES_PER_RAD = 180.0 / math.pi
+
+
+class Outcome(StrEnum):
+    PASS = "pass"
+    FAIL = "fail"
+    SKIP = "skip"
+
+
+class Check(StrEnum):
+    """The checks, in the order they run."""
+
+    LIVELINESS = "liveliness"
+    SUBSCRIBER = "setpoint subscriber"
+    STATUS = "status heartbeat"
+    HOLD = "hold chunk accepted"
+    NAMES = "joint names"
+    STAMPS = "stamps monotonic"
+    RATE = "joint-state rate"
+    TRACKING = "tracking"
+    UNDERRUN = "hold on underrun"
+    LIMITS = "limit chunk refused"
+    SAMPLE_PERIOD = "sample period refused"
+    GAP = "gap refused"
+    RESUME = "resume after underrun"
+    LIVELINESS_END = "liveliness at end"
+
+
+@dataclass(frozen=True)
+class Row:
+    check: str
+    verdict: Outcome
+    measured: str
+    expected: str
+
+
+class Probe:
+    """The checker's side of the wire: every joint state and status as it comes."""
+
+    def __init__(self, transport: ZenohTransport) -> None:
+        self.cond = threading.Condition()
+        self.states: list[msg.JointStates] = []
+        self.statuses: list[msg.SimStatus] = []
+        self.undecodable = 0
+        transport.subscribe(msg.ROBOT_JOINT_STATES, callback=self._on(msg.JointStates.decode,
+                                                                    self.states))
+        transport.subscribe(msg.SIM_STATUS, callback=self._on(msg.SimStatus.decode,
+                                                            self.statuses))
+        self.setpoints = transport.publisher(msg.ROBOT_SETPOINTS)
+        self.alive = transport.watch_alive()
+
+    def _on(self, decode: Callable[[bytes], Any], into: list[Any]) -> Callable[[bytes], None]:
+        def deliver(payload: bytes) -> None:
+            try:
+                item = decode(payload)
+            except DecodeError:
+                with self.cond:
+                    self.undecodable += 1
+                return
+            with self.cond:
+                into.append(item)
+                self.cond.notify_all()
+        return deliver
+
+    def wait(self, predicate: Callable[[], bool], timeout: float) -> bool:
+        """Wait (bounded) until ``predicate`` holds; it runs under the probe's lock."""
+        with self.cond:
+            return self.cond.wait_for(predicate, timeout)
+
+    def latest(self) -> msg.SimStatus | None:
+        with self.cond:
+            return self.statuses[-1] if self.statuses else None
+
+
+class NotReady(Exception):
+    """A check failed that the following ones need."""
+
+
+@dataclass
+class _Sent:
+    start: int
+    rows: FloatArray
+
+
+class Conformance:
+    """One conformance run: :meth:`run` returns the rows of the table."""
+
+    def __init__(self, probe: Probe, model: RobotModel, Ts_ns: int, home: FloatArray | None,
+                 mode: Mode, *, tolerance: float = 0.03, timeout: float = 10.0,
+                 startup_timeout: float = 60.0, token: str = ROBOT_TOKEN,
+                 joint: int | None = None) -> None:
+        self.probe, self.model, self.Ts_ns, self.home, self.mode = probe, model, Ts_ns, home, mode
+        self.tolerance, self.timeout, self.startup_timeout = tolerance, timeout, startup_timeout
+        self.token = token
+        self.Ts = Ts_ns * 1e-9
+        lim = model.limits
+        self.joint = joint if joint is not None else int(np.argmax(lim.upper - lim.lower))
+        self.sent: list[_Sent] = []
+        self.rows: list[Row] = []
+        self.q0 = np.zeros(model.nq)
+        self.stamps_ok = True
+
+    # ------------------------------------------------------------------ helpers
+
+    def _row(self, check: Check, ok: bool, measured: str, expected: str) -> bool:
+        self.rows.append(Row(check, Outcome.PASS if ok else Outcome.FAIL, measured, expected))
+        return ok
+
+    def _skip(self, check: Check, why: str, expected: str = "") -> None:
+        self.rows.append(Row(check, Outcome.SKIP, why, expected))
+
+    def _samples(self, seconds: float) -> int:
+        return max(1, round(seconds / self.Ts))
+
+    def _last_row(self) -> FloatArray:
+        return self.sent[-1].rows[-1] if self.sent else self.q0
+
+    def setpoint_at(self, k: int) -> FloatArray:
+        """The setpoint the adapter applied at sample ``k`` (holding past a chunk's end)."""
+        for c in reversed(self.sent):
+            if c.start <= k:
+                row: FloatArray = c.rows[min(k - c.start, len(c.rows) - 1)]
+                return row
+        return self.q0
+
+    def _next_start(self) -> int:
+        s = self.probe.latest()
+        return 0 if s is None else max(s.buffer_end, s.sample)
+
+    def _refused(self) -> dict[str, int]:
+        s = self.probe.latest()
+        return dict(s.refused) if s is not None else {}
+
+    def _send(self, rows: FloatArray, start: int | None = None,
+              period_ns: int | None = None) -> tuple[int, int]:
+        """Put one chunk; returns (start, index of the first status after it)."""
+        with self.probe.cond:
+            seen = len(self.probe.statuses)
+        start = self._next_start() if start is None else start
+        self.probe.setpoints.put(msg.SetpointChunk(
+            start, period_ns or self.Ts_ns, np.asarray(rows, dtype=float)).encode())
+        return start, seen
+
+    def _await_chunk(self, start: int, rows: FloatArray, seen: int,
+                     before: dict[str, int]) -> tuple[bool, str]:
+        """Wait for the status that says the chunk is buffered, or that it was refused."""
+        end = start + len(rows)
+        new = self.probe.statuses
+
+        def answered() -> bool:
+            return any(s.buffer_end >= end or _grew(before, s.refused) for s in new[seen:])
+
+        t0 = time.monotonic()
+        if not self.probe.wait(answered, self.timeout):
+            return False, (f"no sim/status with buffer_end >= {end} after {self.timeout:.0f} s "
+                           "(waited for the chunk to be buffered or refused)")
+        for s in new[seen:]:
+            if _grew(before, s.refused):
+                return False, f"refused: {_diff(before, s.refused)}"
+        self.sent.append(_Sent(start, np.asarray(rows, dtype=float)))
+        return True, f"buffer_end {end} after {time.monotonic() - t0:.2f} s"
+
+    def _await_clock(self, sample: int) -> bool:
+        """Wait until the adapter's clock has reached ``sample`` (its status says so)."""
+        return self.probe.wait(lambda: any(s.sample >= sample for s in self.probe.statuses),
+                               self.timeout)
+
+    def _states_between(self, first: int, last: int) -> list[tuple[int, msg.JointStates]]:
+        """Joint states of samples ``first .. last`` (by their stamps), with the sample."""
+        with self.probe.cond:
+            states = list(self.probe.states)
+        out = []
+        for s in states:
+            k = round(s.stamp_ns / self.Ts_ns)
+            if first <= k <= last:
+                out.append((k, s))
+        return out
+
+    def _bump(self, fraction: float = 1.0) -> FloatArray:
+        """Hold, move one joint by MOVE_RAD and back (a raised cosine), hold; ``fraction``
+        < 1 cuts the move there (0.25: at its fastest)."""
+        base = self._last_row()
+        n = self._samples(MOVE_S)
+        t = np.arange(1, round(n * fraction) + 1) / n
+        sign = 1.0 if base[self.joint] + MOVE_RAD < self.model.limits.upper[self.joint] else -1.0
+        move = np.tile(base, (len(t), 1))
+        move[:, self.joint] += sign * MOVE_RAD * (0.5 - 0.5 * np.cos(2 * np.pi * t))
+        prefix = np.tile(base, (self._samples(PREFIX_S), 1))
+        tail = np.tile(move[-1] if fraction < 1 else base, (0 if fraction < 1
+                                                             else self._samples(TAIL_S), 1))
+        return np.vstack([prefix, move, tail])
+
+    def _ramp_to(self, target: FloatArray, duration_s: float) -> FloatArray:
+        base = self._last_row()
+        n = self._samples(duration_s)
+        s = 0.5 - 0.5 * np.cos(np.pi * np.arange(1, n + 1) / n)
+        return np.vstack([np.tile(base, (self._samples(PREFIX_S), 1)),
+                          base + s[:, None] * (target - base)])
+
+    def _tracking(self, start: int, end: int) -> tuple[float, int, int, float | None]:
+        """Largest |joint state - setpoint| over samples start..end: (error, joint, count,
+        the measured / commanded scale where the joints are far from 0)."""
+        worst, worst_j, count = 0.0, 0, 0
+        ratios = []
+        for k, s in self._states_between(start + 1, end):
+            expected = self.setpoint_at(k - 1)
+            err = np.abs(s.positions - expected)
+            count += 1
+            if float(err.max()) > worst:
+                worst, worst_j = float(err.max()), int(err.argmax())
+            far = np.abs(expected) > 0.1
+            ratios.extend((s.positions[far] / expected[far]).tolist())
+        scale = float(np.median(ratios)) if ratios else None
+        return worst, worst_j, count, scale
+
+    def _tracking_line(self, err: float, j: int, count: int, scale: float | None) -> str:
+        text = (f"largest error {err:.4g} rad on {self.model.joint_names[j]} over {count} "
+                f"joint states")
+        if scale is not None and abs(scale / DEGREES_PER_RAD - 1) < 0.05:
+            text += (f"; the positions are {scale:.1f} x the setpoints: joint states in degrees,"
+                     " expected radians")
+        return text
+
+    # ------------------------------------------------------------------ the checks
+
+    def run(self) -> list[Row]:
+        steps: tuple[Callable[[], None], ...] = (
+            self.check_liveliness, self.check_status, self.check_hold, self.check_move,
+            self.check_underrun, self.check_refusals, self.check_resume)
+        for step in steps:
+            try:
+                step()
+            except NotReady as exc:
+                done = {r.check for r in self.rows}
+                for check in Check:
+                    if check not in done and check != Check.LIVELINESS_END:
+                        self._skip(check, f"not run: {exc}")
+                break
+        self.check_liveliness_end()
+        return self.rows
+
+    def check_liveliness(self) -> None:
+        t0 = time.monotonic()
+        missing = self.probe.alive.wait_for({self.token}, self.startup_timeout)
+        if not self._row(Check.LIVELINESS, not missing,
+                         f"present after {time.monotonic() - t0:.1f} s" if not missing else
+                         f"absent after {self.startup_timeout:.0f} s (waited for the token)",
+                         f"token @alive/{self.token}"):
+            raise NotReady(f"no @alive/{self.token}")
+        ok = self.probe.setpoints.wait_matched(self.timeout)
+        if not self._row(Check.SUBSCRIBER, ok, "subscribed" if ok else
+                         f"nobody subscribes after {self.timeout:.0f} s",
+                         f"a subscriber on {msg.ROBOT_SETPOINTS}"):
+            raise NotReady("nobody takes setpoints")
+
+    def check_status(self) -> None:
+        wait = 4 * STATUS_HEARTBEAT_S
+        got = self.probe.wait(lambda: bool(self.probe.statuses), wait)
+        s = self.probe.latest()
+        expected = f"sim/status within {wait:.0f} s, before any chunk"
+        if s is not None:
+            self._row(Check.STATUS, True, f"buffer_end {s.buffer_end}, sample {s.sample}, "
+                      f"health {s.health!r}, message {s.message!r}", expected)
+        elif self.mode == Mode.REALTIME:
+            self._skip(Check.STATUS, f"none in {wait:.0f} s before the first chunk (allowed in "
+                       "realtime: the clock starts with it)", expected)
+        elif not got:
+            self._row(Check.STATUS, False, f"none in {wait:.0f} s (waited for the lockstep "
+                      "heartbeat)", expected)
+            raise NotReady("no sim/status")
+
+    def check_hold(self) -> None:
+        with self.probe.cond:
+            last = self.probe.states[-1] if self.probe.states else None
+        where = "home (launch file)"
+        if self.home is not None:
+            self.q0 = self.home.copy()
+        if last is not None and (self.home is None or np.max(np.abs(last.positions - self.q0))
+                                 > self.tolerance):
+            self.q0, where = last.positions.copy(), "the last joint state"
+        rows = np.tile(self.q0, (self._samples(PREFIX_S), 1))
+        before = self._refused()
+        start, seen = self._send(rows)
+        ok, text = self._await_chunk(start, rows, seen, before)
+        if not self._row(Check.HOLD, ok, f"{text}; held at {where}",
+                         f"a {PREFIX_S:.1f} s chunk at the current position buffered"):
+            raise NotReady("the hold chunk was not taken")
+
+    def check_move(self) -> None:
+        rows = self._bump()
+        before = self._refused()
+        start, seen = self._send(rows)
+        ok, text = self._await_chunk(start, rows, seen, before)
+        end = start + len(rows)
+        name = self.model.joint_names[self.joint]
+        vmax = math.pi * MOVE_RAD / MOVE_S
+        amax = 2 * math.pi**2 * MOVE_RAD / MOVE_S**2
+        expect_track = (f"<= {self.tolerance:g} rad while {name} moves {MOVE_RAD:g} rad and "
+                        f"back in {MOVE_S:g} s ({vmax:.2g} rad/s, {amax:.2g} rad/s^2 peak)")
+        if not ok:
+            self._row(Check.TRACKING, False, f"move chunk not taken: {text}", expect_track)
+            raise NotReady("the move chunk was not taken")
+        reached = self._await_clock(end)
+        time.sleep(0.2)  # joint states still on their way after the status
+        with self.probe.cond:
+            states = list(self.probe.states)
+        names = states[-1].names if states else ()
+        self._row(Check.NAMES, bool(states) and names == tuple(self.model.joint_names),
+                  ", ".join(names) if states else "no joint states",
+                  ", ".join(self.model.joint_names) + " (the URDF's, in its order)")
+        if not states:
+            raise NotReady(f"no {msg.ROBOT_JOINT_STATES}")
+        stamps = [s.stamp_ns for s in states]
+        back = [(a, b) for a, b in itertools.pairwise(stamps) if b <= a]
+        self.stamps_ok = not back
+        self._row(Check.STAMPS, self.stamps_ok,
+                  f"{len(stamps)} stamps increase" if not back else
+                  f"{len(back)} of {len(stamps) - 1} steps do not advance (first {back[0][0]} -> "
+                  f"{back[0][1]} ns)", "every stamp later than the one before (integer ns, "
+                  "the cell's clock)")
+        if not self.stamps_ok:
+            self._skip(Check.RATE, "not measured: the stamps do not advance")
+            self._skip(Check.TRACKING, "not measured: the stamps do not advance", expect_track)
+            return
+        span = (stamps[-1] - stamps[0]) * 1e-9
+        rate = (len(stamps) - 1) / span if span > 0 else 0.0
+        self._row(Check.RATE, rate >= MIN_JOINT_STATE_RATE_HZ * (1 - 1e-6),
+                  f"{rate:.1f} Hz over {span:.2f} s of the adapter's clock",
+                  f">= {MIN_JOINT_STATE_RATE_HZ:g} Hz in the adapter's stamps")
+        err, j, count, scale = self._tracking(start, end)
+        measured = self._tracking_line(err, j, count, scale)
+        if not reached:
+            measured += f"; the clock did not reach sample {end} in {self.timeout:.0f} s"
+        self._row(Check.TRACKING, reached and count >= 5 and err <= self.tolerance,
+                  measured, expect_track + ", >= 5 joint states")
+
+    def check_underrun(self) -> None:
+        rows = self._bump(0.25)  # ends while the joint moves at its fastest
+        before = self._refused()
+        start, seen = self._send(rows)
+        ok, text = self._await_chunk(start, rows, seen, before)
+        end = start + len(rows)
+        held = rows[-1]
+        expected = (f"the robot stays at its last setpoint (within {self.tolerance:g} rad); "
+                    "sim/status says underrun or waiting")
+        if not ok:
+            self._row(Check.UNDERRUN, False, f"chunk not taken: {text}", expected)
+            raise NotReady("a chunk was not taken")
+
+        def holding() -> bool:
+            return any(s.buffer_end == end and s.sample >= end
+                       and (s.health == Health.UNDERRUN or s.message == msg.SIM_WAITING)
+                       for s in self.probe.statuses[seen:])
+
+        said = self.probe.wait(holding, self.timeout)
+        time.sleep(WATCH_S)
+        if not self.stamps_ok:
+            self._skip(Check.UNDERRUN, "not measured: the stamps do not advance", expected)
+            return
+        after = self._states_between(end + 1, 1 << 62)
+        drift = max((float(np.max(np.abs(s.positions - held))) for _, s in after), default=0.0)
+        s = self.probe.latest()
+        words = f"health {s.health!r}, message {s.message!r}" if s is not None else "no status"
+        if not said:
+            measured = f"no status said the hold in {self.timeout:.0f} s (last: {words})"
+        elif after:
+            span = (after[-1][0] - end) * self.Ts
+            measured = (f"{drift:.4g} rad from the last setpoint over {span:.2f} s of the "
+                        f"adapter's clock ({len(after)} joint states); {words}")
+        else:
+            measured = f"no joint states after the buffer end (the clock stopped); {words}"
+        enough = bool(after) or self.mode == Mode.LOCKSTEP
+        if said and not enough:
+            measured += "; expected joint states while it holds (realtime)"
+        self._row(Check.UNDERRUN, said and enough and drift <= self.tolerance, measured,
+                  expected)
+
+    def _refusal(self, check: Check, reason: Refusal, rows: FloatArray, start: int | None,
+                 period_ns: int | None, what: str) -> None:
+        held = self._last_row()
+        before = self._refused()
+        end_before = self._next_start()
+        start, seen = self._send(rows, start, period_ns)
+        got = self.probe.wait(lambda: any(s.refused.get(reason, 0) > before.get(reason, 0)
+                                          for s in self.probe.statuses[seen:]), self.timeout)
+        time.sleep(WATCH_S if self.mode == Mode.REALTIME else 0.0)
+        s = self.probe.latest()
+        moved = 0.0
+        if self.stamps_ok:
+            after = self._states_between(end_before + 1, 1 << 62)
+            moved = max((float(np.max(np.abs(x.positions - held))) for _, x in after),
+                        default=0.0)
+        grew = s is not None and s.buffer_end > max(end_before, start)
+        counts = f"refused[{reason.value!r}] {before.get(reason, 0)} -> " + (
+            str(s.refused.get(reason, 0)) if s is not None else "?")
+        if not got:
+            counts += f" (waited {self.timeout:.0f} s for the count to grow)"
+        if grew:
+            counts += f"; taken: buffer_end grew to {s.buffer_end}"  # type: ignore[union-attr]
+        counts += f"; the robot moved {moved:.3g} rad"
+        self._row(check, got and not grew and moved <= self.tolerance, counts,
+                  f"{what}: refused whole, counted as {reason.value!r}, the robot does not move")
+
+    def check_refusals(self) -> None:
+        held = self._last_row()
+        lim = self.model.limits
+        j = self.joint
+        target = held.copy()
+        target[j] = lim.upper[j] + 0.1
+        duration = math.pi * (target[j] - held[j]) / lim.velocity[j]  # peak: half the limit
+        self._refusal(Check.LIMITS, Refusal.LIMITS, self._ramp_to(target, duration), None, None,
+                      f"a smooth ramp of {self.model.joint_names[j]} to 0.1 rad beyond its "
+                      f"upper limit {lim.upper[j]:.4g} rad")
+        rows = np.tile(held, (self._samples(PREFIX_S), 1))
+        self._refusal(Check.SAMPLE_PERIOD, Refusal.SAMPLE_PERIOD, rows, None, 2 * self.Ts_ns,
+                      f"a hold chunk at {2 * self.Ts_ns} ns per sample")
+        self._refusal(Check.GAP, Refusal.DISCONTINUOUS, rows,
+                      self._next_start() + self._samples(100.0), None,
+                      "a hold chunk starting 100 s after the next sample needed")
+
+    def check_resume(self) -> None:
+        rows = self._ramp_to(self.q0, MOVE_S)
+        rows = np.vstack([rows, np.tile(self.q0, (self._samples(TAIL_S), 1))])
+        before = self._refused()
+        start, seen = self._send(rows)
+        ok, text = self._await_chunk(start, rows, seen, before)
+        end = start + len(rows)
+        expected = (f"a chunk from the held setpoint back to the start taken and followed "
+                    f"(within {self.tolerance:g} rad)")
+        if not ok:
+            self._row(Check.RESUME, False, f"not taken: {text}", expected)
+            return
+        reached = self._await_clock(end)
+        time.sleep(0.2)
+        if not self.stamps_ok:
+            self._skip(Check.RESUME, "not measured: the stamps do not advance", expected)
+            return
+        err, j, count, scale = self._tracking(start, end)
+        measured = f"{text}; " + self._tracking_line(err, j, count, scale)
+        if not reached:
+            measured += f"; the clock did not reach sample {end} in {self.timeout:.0f} s"
+        self._row(Check.RESUME, reached and count >= 1 and err <= self.tolerance, measured,
+                  expected)
+
+    def check_liveliness_end(self) -> None:
+        alive = self.token in self.probe.alive.alive()
+        lost = self.token in self.probe.alive.lost() or not alive
+        self._row(Check.LIVELINESS_END, alive and not lost,
+                  "present throughout" if alive and not lost else
+                  ("lost during the run, back now" if alive else "gone"),
+                  f"token @alive/{self.token} held throughout")
+
+
+def _grew(before: Mapping[str, int], after: Mapping[str, int]) -> bool:
+    return any(n > before.get(reason, 0) for reason, n in after.items()
+               if reason != Refusal.REPEATED_OR_LATE)
+
+
+def _diff(before: Mapping[str, int], after: Mapping[str, int]) -> str:
+    return ", ".join(f"{r} +{n - before.get(r, 0)}" for r, n in sorted(after.items())
+                     if n > before.get(r, 0))
+
+
+# ---------------------------------------------------------------------- the command
+
+def table(rows: Sequence[Row]) -> str:
+    head = ("check", "verdict", "measured", "expected")
+    cells = [head] + [(r.check, r.verdict.upper(), r.measured, r.expected) for r in rows]
+    widths = [max(len(c[i]) for c in cells) for i in range(3)]
+    lines = ["  ".join(c[i].ljust(widths[i]) for i in range(3)) + "  " + c[3] for c in cells]
+    lines.insert(1, "-" * len(lines[0]))
+    return "\n".join(lines)
+
+
+def _check_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="vision-rc adapter check",
+                                description="conformance check of a live robot adapter "
+                                            f"(contract v{CONTRACT_VERSION})")
+    p.add_argument("--entry", help="the cell's entry endpoint, e.g. tcp/127.0.0.1:7447 "
+                                   "(default: the launch file's)")
+    p.add_argument("--cell", help="cell name (default: the launch file's)")
+    p.add_argument("--launch-file", type=Path, default=DEFAULT_LAUNCH_FILE,
+                   help="the robot (URDF, limits, home, Ts, mode) comes from its cell config "
+                        "(default services/cell.toml)")
+    p.add_argument("--zenoh-config", type=Path, help="zenoh config file (several hosts)")
+    p.add_argument("--mode", choices=[m.value for m in Mode],
+                   help="the adapter's mode (default: the cell config's)")
+    p.add_argument("--token", default=ROBOT_TOKEN,
+                   help=f"the adapter's liveliness token (default {ROBOT_TOKEN!r})")
+    p.add_argument("--joint", type=int, help="index of the joint to move (default: the one "
+                                             "with the widest range)")
+    p.add_argument("--tolerance", type=float, default=0.03,
+                   help="tracking and hold tolerance, rad (default 0.03)")
+    p.add_argument("--timeout", type=float, default=10.0, help="bound of each wait, s")
+    p.add_argument("--startup-timeout", type=float, default=60.0,
+                   help="how long to wait for the liveliness token, s")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    return p
+
+
+def check(argv: Sequence[str]) -> int:
+    args = _check_parser().parse_args(list(argv))
+    try:
+        launch = load_launch_file(args.launch_file)
+        cfg = launch.cell_config
+        model = RobotModel(cfg.urdf, cfg.flange_link)
+        home = (model.check_q(cfg.home, "home") if cfg.home is not None else None)
+        transport_config = TransportConfig(cell=args.cell or launch.cell,
+                                           entry=args.entry or launch.entry,
+                                           zenoh_config=args.zenoh_config)
+        if args.joint is not None and not 0 <= args.joint < model.nq:
+            raise ConfigError(f"--joint {args.joint}: expected 0 .. {model.nq - 1}")
+    except ConfigError as exc:
+        print(f"vision-rc adapter check: {exc}", file=sys.stderr)
+        return 2
+    mode = Mode(args.mode or cfg.mode)
+    with ZenohTransport(transport_config) as transport:
+        conformance = Conformance(Probe(transport), model, round(cfg.Ts * 1e9), home, mode,
+                                  tolerance=args.tolerance, timeout=args.timeout,
+                                  startup_timeout=args.startup_timeout, token=args.token,
+                                  joint=args.joint)
+        rows = conformance.run()
+    passed = all(r.verdict != Outcome.FAIL for r in rows)
+    if args.json:
+        print(json.dumps({"contract": CONTRACT_VERSION, "cell": transport_config.cell,
+                          "entry": transport_config.entry, "mode": mode.value,
+                          "passed": passed, "checks": [asdict(r) for r in rows]}))
+    else:
+        print(f"robot-adapter contract v{CONTRACT_VERSION}: {transport_config.cell} at "
+              f"{transport_config.entry}, {mode.value}")
+        print(table(rows))
+        failed = [r.check for r in rows if r.verdict == Outcome.FAIL]
+        print("all checks passed" if passed else f"FAILED: {', '.join(failed)}")
+    return 0 if passed else 1
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = list(sys.argv[1:] if argv is None else argv)
+    usage = ("usage: vision-rc adapter {check,serve} [ARGS...]\n\n"
+             "  check  conformance check of a live robot adapter\n"
+             "  serve  run the reference (kinematic) adapter")
+    if not args or args[0] in {"-h", "--help"}:
+        print(usage)
+        return 0 if args else 2
+    if args[0] == "check":
+        return check(args[1:])
+    if args[0] == "serve":
+        from vision_rc.adapters import kinematic
+
+        return kinematic.main(args[1:])
+    print(f"vision-rc adapter: unknown subcommand {args[0]!r}\n{usage}", file=sys.stderr)
+    return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
