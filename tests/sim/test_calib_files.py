@@ -89,12 +89,13 @@ def test_the_path_lies_in_the_task_yz_plane_in_front_of_the_robot() -> None:
 
 def test_via_sample_is_where_the_generator_reaches_the_via_point() -> None:
     from vision_rc.core.bspline import BSplineGenerator, periodic_control_points
-    from vision_rc.task.schedule import via_sample
+    from vision_rc.task.schedule import Schedule
 
     rng = np.random.default_rng(0)
     vias = rng.normal(size=(8, 2))
     P = periodic_control_points(vias, 3)
     gen = BSplineGenerator.periodic_start(P, 10, 3)
     out = np.vstack([gen.push(P[k % 8]) for k in range(20)])
+    clock = Schedule.in_process(n=8, N=10, degree=3)
     for cycle, via in ((0, 0), (0, 7), (1, 3)):
-        np.testing.assert_allclose(out[via_sample(cycle, via, 8, 10, 3)], vias[via], atol=1e-12)
+        np.testing.assert_allclose(out[clock.via_sample(cycle, via)], vias[via], atol=1e-12)

@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 
 from vision_rc.core import BSplineGenerator, BSplineRC, sample_periodic, stability_report
 from vision_rc.plants.lagged import LaggedPlant, LaggedPlantConfig
+from vision_rc.task.schedule import Schedule
 
 __all__ = ["LagDemoConfig", "closed_yz_path", "run_lag_demo"]
 
@@ -58,10 +59,10 @@ class LagDemoConfig:
 
 
 def run_lag_demo(config: LagDemoConfig, *, echo: bool = True) -> dict[str, object]:
-    """Run the demo; return the summary (DESIGN section 7 layout, joint-free fields)."""
+    """Run the demo; return the summary (docs/architecture.md §7 layout, joint-free fields)."""
     rng = np.random.default_rng(config.seed)
     N, n, d = config.N, config.n, config.degree
-    m = (d + 1) // 2
+    clock = Schedule.in_process(n, N, d, Ts_ns=round(config.Ts * 1e9))
     via = closed_yz_path(n)
     rc = BSplineRC(via, degree=d, kp=config.kp, r=config.r, seam="continuous")
     desired = sample_periodic(rc.nominal_control_points, d, N)  # sample i*N = via i
@@ -73,7 +74,7 @@ def run_lag_demo(config: LagDemoConfig, *, echo: bool = True) -> dict[str, objec
         LaggedPlantConfig(f_n=config.f_n, zeta=config.zeta, gain=config.gain, Ts=config.Ts,
                           disturbance=sag),
         dim=2,
-        initial=desired[(-m * N) % (n * N)],
+        initial=desired[clock.path_phase(0)],  # where the generator's output starts
     )
     # start on the periodic curve: no transient before control point 0 of cycle 0
     gen = BSplineGenerator.periodic_start(rc.nominal_control_points, N, degree=d)
@@ -81,20 +82,17 @@ def run_lag_demo(config: LagDemoConfig, *, echo: bool = True) -> dict[str, objec
     path_max = np.zeros(config.cycles)
     applied = np.zeros((config.cycles, n, 2))
     measured = np.zeros((config.cycles, n, 2))
-    total_knots = config.cycles * n + m
-    for knot in range(total_knots):
+    for knot in range(clock.end_knot(config.cycles)):
         cycle_of_point, index_of_point = divmod(knot, n)
         cp = rc.next_control_point()
         if cycle_of_point < config.cycles:
             applied[cycle_of_point, index_of_point] = cp
         y = plant.step(gen.push(cp))
-        via_stream = knot - m  # the via-point this chunk's first sample lands on
-        if via_stream < 0:
+        at = clock.via_at(knot * N)  # the via-point this chunk's first sample lands on
+        if at is None:
             continue
-        c, i = divmod(via_stream, n)
-        if c >= config.cycles:
-            break
-        sample0 = (i * N) % (n * N)
+        c, i = at
+        sample0 = clock.path_phase(knot * N)
         ref = desired[sample0 : sample0 + N]
         path_max[c] = max(path_max[c], float(np.max(np.linalg.norm(y - ref, axis=1))))
         y_meas = y[0] + rng.normal(0.0, config.noise, size=2) if config.noise else y[0]

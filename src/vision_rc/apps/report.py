@@ -1,10 +1,11 @@
-"""``vision-rc report RUN.mcap``: a run's ``summary.json`` (DESIGN §7) and ``report.png``.
+"""``vision-rc report RUN.mcap``: a run's ``summary.json`` and ``report.png``.
 
-Everything comes from the log: the run's parameters from the MCAP metadata the recorder
-wrote, the measured via-point errors from ``/tracker/error``, the true ones (and the
-largest path error of each knot span) from ``/truth/error``, the true marker path from
-``/truth/marker_pose`` and the task via-points from ``/scene``. :class:`Scorer` is the
-same per-cycle arithmetic ``vision-rc launch`` prints live.
+The summary follows docs/architecture.md §7. Everything comes from the log: the run's
+parameters from the MCAP metadata the recorder wrote, the measured via-point errors from
+``/tracker/error``, the true ones (and the largest path error of each knot span) from
+``/truth/error``, the true marker path from ``/truth/marker_pose`` and the task
+via-points from ``/scene``. :class:`Scorer` is the same per-cycle arithmetic ``vision-rc
+launch`` prints live.
 
 The figure (matplotlib, Agg): (a) via-point error decay in y and z over the cycles, true
 and measured (the paper's Figs. 19/23); (b) the yz path before and after learning
@@ -29,6 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vision_rc.errors import DecodeError
+from vision_rc.task.schedule import Schedule
 from vision_rc.wire import messages as msg
 
 __all__ = ["RunLog", "Scorer", "main", "read_run", "summary", "write_report"]
@@ -189,7 +191,7 @@ def read_run(path: str | Path) -> RunLog:
 
 
 def summary(run: RunLog, max_cycles: int | None = None) -> dict[str, Any]:
-    """The DESIGN §7 summary of the complete cycles (at most ``max_cycles``)."""
+    """The docs/architecture.md §7 summary of the complete cycles (at most ``max_cycles``)."""
     keys = ("scenario", "space", "degree", "n", "T", "Ts", "kp", "seed")
     out: dict[str, Any] = {k: run.meta.get(k) for k in keys}
     cycles = run.scorer.complete_cycles()
@@ -199,9 +201,8 @@ def summary(run: RunLog, max_cycles: int | None = None) -> dict[str, Any]:
     return out
 
 
-def _schedule(meta: dict[str, Any]) -> Any:
-    from vision_rc.task.schedule import Schedule
-
+def _schedule(meta: dict[str, Any]) -> Schedule:
+    """The run's clock, from the ``/meta`` the rc wrote."""
     N = round(float(meta["T"]) / float(meta["Ts"]))
     return Schedule(int(meta["n"]), N, int(meta["degree"]), int(meta["lead_in_knots"]),
                     round(float(meta["Ts"]) * 1e9), int(meta.get("warm_up_knots", 0)))
@@ -255,12 +256,10 @@ def write_report(run: RunLog, png: Path, max_cycles: int | None = None) -> None:
         ax_path.plot(run.via_task[:, 1] * 1e3, run.via_task[:, 2] * 1e3, "k.", ms=3)
     per_cycle: dict[int, list[tuple[int, FloatArray]]] = defaultdict(list)
     if sched is not None:
-        start = sched.first_via_knot * sched.N
-        period = n * sched.N
         for stamp, T in run.truth_poses:
-            k = stamp // sched.Ts_ns
-            if k >= start:
-                per_cycle[(k - start) // period].append(((k - start) % period, T))
+            at = sched.cycle_at(stamp // sched.Ts_ns)
+            if at is not None:
+                per_cycle[at[0]].append((at[1], T))
     for c, style in ((cycles[0], "C3-"), (cycles[-1], "C2-")) if cycles else ():
         pts = np.array([T[:3, 3] for _, T in per_cycle.get(c, [])])
         if len(pts):

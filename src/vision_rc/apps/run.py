@@ -7,9 +7,10 @@ periodic B-spline; the core's :class:`~vision_rc.core.bspline.BSplineGenerator` 
 the reference at ``Ts`` into the cell, and :class:`~vision_rc.core.rc.BSplineRC` learns
 from the encoders read at the knot instants (errors keyed by ``(cycle, via index)``).
 
-Clock: the control point handed out at knot ``k`` (sample ``k N``) is via-point ``k mod
-n`` of cycle ``k // n``; the generator puts via-point ``i`` of cycle ``j`` at knot
-``j n + i + m``, where the encoders are read. Cycle ``j`` of the summary covers samples
+Clock (:meth:`Schedule.in_process <vision_rc.task.schedule.Schedule.in_process>`): the
+control point handed out at knot ``k`` (sample ``k N``) is via-point ``k mod n`` of cycle
+``k // n``; the generator puts via-point ``i`` of cycle ``j`` at knot ``j n + i + m``,
+where the encoders are read. Cycle ``j`` of the summary covers samples
 ``[(j n + m) N, ((j + 1) n + m) N)``. Cycle 0 runs on the nominal control points (before
 learning), except that on the continuous seam (default) the errors of its first ``r``
 via-points already move its last ``r`` control points (eq. 20 on the knot stream: the
@@ -20,7 +21,7 @@ with the nominal spline through the via-points (what the robot should do), not w
 the modified reference.
 
 :func:`run_joint` holds the logic and returns a :class:`JointRunResult`; ``main`` parses
-arguments, prints one row per cycle and writes ``summary.json`` (DESIGN section 7).
+arguments, prints one row per cycle and writes ``summary.json`` (docs/architecture.md §7).
 """
 
 from __future__ import annotations
@@ -39,11 +40,12 @@ from numpy.typing import NDArray
 
 from vision_rc.config.calib import load_transform
 from vision_rc.config.cell import DEFAULT_CELL_FILE, CellConfig, load_cell_config
-from vision_rc.core.bspline import BSplineGenerator, knot_delay, sample_periodic
+from vision_rc.core.bspline import BSplineGenerator, sample_periodic
 from vision_rc.core.rc import BSplineRC, stability_report
 from vision_rc.errors import ConfigError, VisionRCError
 from vision_rc.kinematics import RobotModel, solve_path
 from vision_rc.task.path import base_targets, fig15_via_points, flange_targets
+from vision_rc.task.schedule import Schedule
 
 __all__ = ["JointRunResult", "joint_via_points", "main", "run_joint"]
 
@@ -126,10 +128,9 @@ def run_joint(config: CellConfig, cycles: int, seed: int = 0, *, learning: bool 
     degree = config.degree if degree is None else degree
     r = config.r if r is None else r
     N = config.N
-    m = knot_delay(degree)
-    if m != int(m):
+    if degree < 1 or degree % 2 == 0:
         raise ConfigError(f"degree {degree} must be odd (the via-points sit on knots)")
-    m = int(m)
+    clock = Schedule.in_process(n, N, degree, Ts_ns=round(config.Ts * 1e9))
     timing = {"ik_s": 0.0, "generator_rc_s": 0.0, "cell_s": 0.0, "bookkeeping_s": 0.0}
     t0 = time.perf_counter()
     robot = RobotModel(config.urdf, config.flange_link)
@@ -145,13 +146,13 @@ def run_joint(config: CellConfig, cycles: int, seed: int = 0, *, learning: bool 
     true = np.empty((cycles, n, nq))
     path_meas = np.zeros(cycles)
     path_true = np.zeros(cycles)
-    total_knots = cycles * n + m
     try:
-        for k in range(total_knots):
+        for k in range(clock.end_knot(cycles)):
             tb = time.perf_counter()
-            # the knot instant of via-point k - m: encoders now, before its span runs
-            if k >= m:
-                j, i = divmod(k - m, n)
+            # the knot instant of a via-point: encoders now, before its span runs
+            at = clock.via_at(k * N)
+            if at is not None:
+                j, i = at
                 y = cell.encoders()
                 meas[j, i] = y
                 true[j, i] = cell.link_positions()
@@ -169,11 +170,10 @@ def run_joint(config: CellConfig, cycles: int, seed: int = 0, *, learning: bool 
             if k == 0:
                 cell.reset(chunk[0], sample=0)  # at rest where the reference starts
             cell.push_setpoints(k * N, chunk)
-            trace = cell.run((k + 1) * N, record=k >= m)
+            trace = cell.run((k + 1) * N, record=at is not None)
             te = time.perf_counter()
-            if trace is not None:
-                j = (k - m) // n
-                phase = ((k - m) % n) * N
+            if trace is not None and at is not None:
+                j, phase = at[0], clock.path_phase(k * N)
                 ref = desired[phase:phase + N]
                 path_meas[j] = max(path_meas[j],
                                    float(np.max(np.linalg.norm(ref - trace.encoders, axis=1))))
@@ -237,7 +237,7 @@ def predicted_contraction(result: JointRunResult, degree: int, r: int, kp: float
 
 def summary(result: JointRunResult, config: CellConfig, seed: int, kp: float,
             degree: int, n: int) -> dict[str, Any]:
-    """``summary.json`` of a joint-space run (DESIGN section 7)."""
+    """``summary.json`` of a joint-space run (docs/architecture.md §7)."""
     return {"scenario": "joint", "space": "joint", "degree": degree, "n": n, "T": config.T,
             "Ts": config.Ts, "kp": kp, "seed": seed, "cycles": result.table()}
 

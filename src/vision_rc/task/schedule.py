@@ -1,7 +1,7 @@
 """The run's clock: which sample is via-point ``i`` of cycle ``j``, and back.
 
 One :class:`Schedule` is shared by the in-process runner, the sim, the tracker, the rc and
-the report (docs/architecture.md, "Clocks and indices"). With control point ``k`` (stream
+the report (docs/architecture.md §4, "Clocks and indices"). With control point ``k`` (stream
 order, ``k = cycle n + via_index``) entering the generator at knot
 ``first_cyclic_knot + k``, the generator's output reaches that via-point ``m = (d + 1) / 2``
 knots later.
@@ -13,12 +13,12 @@ from dataclasses import dataclass
 
 from vision_rc.errors import ShapeError
 
-__all__ = ["Schedule", "via_sample"]
+__all__ = ["Schedule"]
 
 
 @dataclass(frozen=True)
 class Schedule:
-    """Sample bookkeeping shared by sim, tracker and rc (DESIGN §4).
+    """Sample bookkeeping shared by sim, tracker and rc (docs/architecture.md §4).
 
     Knot ``s`` covers samples ``[s N, (s+1) N)``. Knots ``0 .. lead_in_knots - 1`` bring
     the robot from home to the start of the path (a joint-space move, then a hold); the
@@ -26,7 +26,8 @@ class Schedule:
     start-up transient has died out before cycle 0 is measured. The rc pushes cyclic
     control point ``j`` at knot ``first_cyclic_knot + j`` and the generator reaches
     via-point ``i`` of cycle ``c`` (stream index ``j = c n + i``) ``m`` knots later, at
-    sample :meth:`via_sample`.
+    sample :meth:`via_sample`. The in-process runs (``vision-rc run``, the lag demo) have
+    no lead-in: :meth:`in_process`.
     """
 
     n: int
@@ -36,8 +37,25 @@ class Schedule:
     Ts_ns: int
     warm_up_knots: int = 0
 
+    def __post_init__(self) -> None:
+        if self.degree < 1 or self.degree % 2 == 0:
+            raise ShapeError(f"degree must be odd for via-points on knots, got {self.degree}")
+        for name in ("n", "N", "Ts_ns"):
+            if getattr(self, name) < 1:
+                raise ShapeError(f"{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("lead_in_knots", "warm_up_knots"):
+            if getattr(self, name) < 0:
+                raise ShapeError(f"{name} must be >= 0, got {getattr(self, name)}")
+
+    @classmethod
+    def in_process(cls, n: int, N: int, degree: int, Ts_ns: int = 1) -> Schedule:
+        """The clock of a run without lead-in: cyclic control point 0 enters the generator
+        at sample 0 (and the generator starts on the periodic path)."""
+        return cls(n, N, degree, lead_in_knots=0, Ts_ns=Ts_ns)
+
     @property
     def m(self) -> int:
+        """Knots from a control point entering the generator to its via-point."""
         return (self.degree + 1) // 2
 
     @property
@@ -50,7 +68,14 @@ class Schedule:
         """The knot at whose first sample via-point 0 of cycle 0 is reached."""
         return self.first_cyclic_knot + self.m
 
+    def end_knot(self, cycles: int) -> int:
+        """The knot at which via-point 0 of cycle ``cycles`` is reached: knots
+        ``0 .. end_knot(cycles) - 1`` complete cycles ``0 .. cycles - 1``."""
+        return self.first_via_knot + cycles * self.n
+
     def via_sample(self, cycle: int, via_index: int) -> int:
+        """The sample at which via-point ``via_index`` of ``cycle`` is reached (any
+        integers: the rc checks a received error's stamp against it)."""
         return (self.first_via_knot + cycle * self.n + via_index) * self.N
 
     def via_at(self, sample: int) -> tuple[int, int] | None:
@@ -68,21 +93,21 @@ class Schedule:
             return None
         return self.via_at(stamp_ns // self.Ts_ns)
 
+    def path_phase(self, sample: int) -> int:
+        """Where ``sample`` falls in one period of the desired path (``n N`` samples; 0 is
+        via-point 0), also before cycle 0 (the generator is on the path from the start
+        of an in-process run)."""
+        return (sample - self.first_via_knot * self.N) % (self.n * self.N)
+
+    def cycle_at(self, sample: int) -> tuple[int, int] | None:
+        """``(cycle, path phase)`` of ``sample``, None before cycle 0."""
+        offset = sample - self.first_via_knot * self.N
+        if offset < 0:
+            return None
+        cycle, phase = divmod(offset, self.n * self.N)
+        return cycle, phase
+
     def path_index(self, sample: int) -> int | None:
         """Index into one period of the desired path (``n N`` samples), None in the lead-in."""
-        offset = sample - self.first_via_knot * self.N
-        return None if offset < 0 else offset % (self.n * self.N)
-
-
-def via_sample(cycle: int, via_index: int, n: int, N: int, degree: int = 3) -> int:
-    """The sample at which via-point ``via_index`` of ``cycle`` is reached, when cyclic
-    control point 0 enters the generator at sample 0 (no lead-in): the in-process runner's
-    clock, the same :class:`Schedule` with ``lead_in_knots = 0``.
-    """
-    if degree < 1 or degree % 2 == 0:
-        raise ShapeError(f"degree must be odd for via-points on knots, got {degree}")
-    if not 0 <= via_index < n:
-        raise ShapeError(f"via_index must be in [0, {n}), got {via_index}")
-    if cycle < 0:
-        raise ShapeError(f"cycle must be >= 0, got {cycle}")
-    return Schedule(n, N, degree, lead_in_knots=0, Ts_ns=1).via_sample(cycle, via_index)
+        at = self.cycle_at(sample)
+        return None if at is None else at[1]
