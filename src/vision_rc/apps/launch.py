@@ -39,7 +39,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-from vision_rc.apps.report import Scorer, read_run, row, summary, table, write_report
+from vision_rc.apps.progress import Liveliness, Monitor, follow
+from vision_rc.apps.report import read_run, summary, write_report
 from vision_rc.config.launch import (
     STOP_ORDER,
     LaunchFile,
@@ -122,110 +123,6 @@ def _service_argv(launch: LaunchFile, spec: ServiceSpec, out: Path,
     return argv
 
 
-class Liveliness:
-    """What launch says about liveliness tokens that come and go during the run."""
-
-    def __init__(self, children: Sequence[Child], remote: set[str]) -> None:
-        self.children = {c.spec.name: c for c in children}
-        self.remote = remote
-        self.lost_at: dict[str, float] = {}
-
-    def report(self, events: Sequence[tuple[str, bool, float]]) -> None:
-        for service, alive, at in events:
-            child = self.children.get(service)
-            if child is None and service not in self.remote:
-                continue
-            if not alive:
-                if service in self.lost_at:
-                    continue
-                self.lost_at[service] = at
-                if child is None:
-                    state = "it runs on another host: stopped, or its link is cut"
-                elif child.poll() is None:
-                    state = "its process is still running: stopped, or unreachable"
-                else:
-                    state = f"its process exited with {child.exit_code}"
-                print(f"vision-rc launch: {service} lost (liveliness token gone; {state})",
-                      file=sys.stderr, flush=True)
-            elif service in self.lost_at:
-                gone = at - self.lost_at.pop(service)
-                print(f"vision-rc launch: {service} back after {gone:.1f} s",
-                      file=sys.stderr, flush=True)
-
-
-class Monitor:
-    """The launcher's view of the run: liveliness and the per-cycle errors."""
-
-    def __init__(self, launch: LaunchFile, transport: ZenohTransport) -> None:
-        self.n = launch.cell_config.n
-        self.scorer = Scorer(self.n)
-        self.lock = threading.Lock()
-        self.changed = threading.Event()
-        #: (service, alive, monotonic time) of every liveliness change, oldest first
-        self.events: list[tuple[str, bool, float]] = []
-        self.lost_reported: set[int] = set()
-        self.alive = transport.watch_alive()
-        self.alive.listeners.append(self._on_alive)
-        transport.subscribe(msg.TRACKER_ERROR, callback=self._on_measured)
-        transport.subscribe(msg.TRUTH_ERROR, callback=self._on_true)
-
-    def _on_alive(self, service: str, alive: bool) -> None:
-        with self.lock:
-            self.events.append((service, alive, time.monotonic()))
-        self.changed.set()
-
-    def take_events(self) -> list[tuple[str, bool, float]]:
-        with self.lock:
-            events, self.events = self.events, []
-        return events
-
-    def _on_measured(self, payload: bytes) -> None:
-        try:
-            e = msg.PoseError.decode(payload)
-        except DecodeError:
-            return
-        with self.lock:
-            self.scorer.add_measured(e)
-        self.changed.set()
-
-    def _on_true(self, payload: bytes) -> None:
-        try:
-            e = msg.TruthError.decode(payload)
-        except DecodeError:
-            return
-        with self.lock:
-            self.scorer.add_true(e)
-        self.changed.set()
-
-    def progress(self) -> tuple[list[int], int]:
-        """(finished cycles, via-points scored so far).
-
-        A cycle is finished when it is complete (:meth:`Scorer.complete`) or when the
-        truth of the cycle after next is all in: a message of it that has not come by
-        then was lost on the way (seen during a cut link) and never will, and launch must
-        not wait for it forever. Such a cycle is reported once on stderr.
-        """
-        with self.lock:
-            sc = self.scorer
-            done: list[int] = []
-            c = 0
-            while sc.complete(c) or len(sc.true.get(c + 2, {})) == self.n:
-                if not sc.complete(c) and c not in self.lost_reported:
-                    self.lost_reported.add(c)
-                    lost = self.n - len(sc.true.get(c, {}))
-                    print(f"vision-rc launch: cycle {c}: {lost} true via-point error(s) "
-                          "never arrived (lost in transport); the cycle is scored without "
-                          "them", file=sys.stderr, flush=True)
-                done.append(c)
-                c += 1
-            scored = sum(len(v) for v in sc.true.values())
-        return done, scored
-
-    def cycle_row(self, c: int) -> dict[str, Any]:
-        with self.lock:
-            return self.scorer.cycle(c)
-
-
 def _overrides(args: argparse.Namespace) -> list[str]:
     out: list[str] = []
     for flag, value in (("--seed", args.seed), ("--entry", args.entry), ("--T", args.T),
@@ -259,7 +156,7 @@ def run(launch: LaunchFile, args: argparse.Namespace, out: Path) -> int:
     show = not args.quiet
     try:
         with ZenohTransport(launch.transport) as transport:
-            monitor = Monitor(launch, transport)
+            monitor = Monitor(launch.cell_config.n, transport)
             for child in children:
                 child.start()
             names = {c.spec.name for c in children} | remote
@@ -268,32 +165,13 @@ def run(launch: LaunchFile, args: argparse.Namespace, out: Path) -> int:
                 print(f"vision-rc launch: {', '.join(sorted(names))}{away} on vrc/{launch.cell}/ "
                       f"({launch.cell_config.mode}, n = {launch.cell_config.n}, "
                       f"T = {launch.cell_config.T} s, {cycles} cycles) -> {out}", flush=True)
-            deadline = time.monotonic() + launch.startup_timeout_s
-            while not stop.is_set():
-                failed = _dead(children)
-                if failed is not None:
-                    break
-                missing = names - monitor.alive.alive()
-                if not missing:
-                    break
-                if time.monotonic() > deadline:
-                    late = sorted(missing)
-                    reason["why"] = f"{', '.join(late)} not ready after " \
-                                    f"{launch.startup_timeout_s:.0f} s"
-                    local = [c for c in children if c.spec.name in missing]
-                    if not local:  # only remote services are missing: nothing of ours died
-                        print(f"vision-rc launch: {reason['why']} (started on another host: "
-                              "check it runs and can reach the entry endpoint)",
-                              file=sys.stderr, flush=True)
-                        startup_failed = True
-                        break
-                    failed = local[0]
-                    break
-                monitor.alive.wait_change(0.2)
+            failed, startup_failed = _wait_ready(launch, monitor, children, names, stop,
+                                                 reason)
             if failed is None and not startup_failed and not stop.is_set():
                 monitor.take_events()  # the start-up's tokens
-                failed = _follow(launch, monitor, children, cycles, stop, show,
-                                 Liveliness(children, remote))
+                failed = follow(launch.cell_config.n, monitor, lambda: _dead(children),
+                                cycles, stop, show,
+                                Liveliness({c.spec.name: c for c in children}, remote))
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
@@ -301,7 +179,6 @@ def run(launch: LaunchFile, args: argparse.Namespace, out: Path) -> int:
         for name in STOP_ORDER:
             if name in by_name:
                 by_name[name].stop()
-    codes = {c.spec.name: c.exit_code for c in children}
     if startup_failed:
         return 1
     if failed is not None:
@@ -312,9 +189,45 @@ def run(launch: LaunchFile, args: argparse.Namespace, out: Path) -> int:
         if failed.spec.name == "recorder":
             _salvage(failed)
         return 1
+    return _finish(out, children, cycles, args, show, reason["why"])
+
+
+def _wait_ready(launch: LaunchFile, monitor: Monitor, children: Sequence[Child],
+                names: set[str], stop: threading.Event,
+                reason: dict[str, str]) -> tuple[Child | None, bool]:
+    """Wait for every service's liveliness token: ``(a child that died or is late,
+    whether only services on another host are late)``."""
+    deadline = time.monotonic() + launch.startup_timeout_s
+    while not stop.is_set():
+        failed = _dead(children)
+        if failed is not None:
+            return failed, False
+        missing = names - monitor.alive.alive()
+        if not missing:
+            break
+        if time.monotonic() > deadline:
+            late = sorted(missing)
+            reason["why"] = f"{', '.join(late)} not ready after " \
+                            f"{launch.startup_timeout_s:.0f} s"
+            local = [c for c in children if c.spec.name in missing]
+            if not local:  # only remote services are missing: nothing of ours died
+                print(f"vision-rc launch: {reason['why']} (started on another host: "
+                      "check it runs and can reach the entry endpoint)",
+                      file=sys.stderr, flush=True)
+                return None, True
+            return local[0], False
+        monitor.alive.wait_change(0.2)
+    return None, False
+
+
+def _finish(out: Path, children: Sequence[Child], cycles: int, args: argparse.Namespace,
+            show: bool, why: str) -> int:
+    """After a run that ended without a dead required service: exit codes, the recorder's
+    parts joined, summary and report written."""
+    codes = {c.spec.name: c.exit_code for c in children}
     bad = {name: code for name, code in codes.items() if code != 0}
     if show:
-        print(f"stopped ({reason['why']}): exit codes {codes}", flush=True)
+        print(f"stopped ({why}): exit codes {codes}", flush=True)
     code = 0 if not bad else 1
     if bad:
         for child in children:
@@ -407,39 +320,6 @@ def _dead(children: Sequence[Child]) -> Child | None:
             print(f"vision-rc launch: {child.spec.name} exited with {child.exit_code}; "
                   "stopping the set", file=sys.stderr, flush=True)
             return child
-    return None
-
-
-def _follow(launch: LaunchFile, monitor: Monitor, children: Sequence[Child], cycles: int,
-            stop: threading.Event, show: bool, liveliness: Liveliness) -> Child | None:
-    """Progress bar and table until ``cycles`` complete cycles; a dead child ends it."""
-    from tqdm import tqdm
-
-    n = launch.cell_config.n
-    printed = 0
-    bar = tqdm(total=cycles * n, unit="via", desc="via-points", disable=not show,
-               file=sys.stderr, dynamic_ncols=True, mininterval=0.5)
-    try:
-        if show:
-            tqdm.write(table({"cycles": []}), file=sys.stdout)
-        while not stop.is_set():
-            liveliness.report(monitor.take_events())
-            failed = _dead(children)
-            if failed is not None:
-                return failed
-            done, scored = monitor.progress()
-            bar.n = min(scored, cycles * n)
-            bar.refresh()
-            while printed < len(done) and printed < cycles:
-                if show:
-                    tqdm.write(row(monitor.cycle_row(done[printed])), file=sys.stdout)
-                printed += 1
-            if printed >= cycles:
-                return None
-            monitor.changed.wait(0.5)
-            monitor.changed.clear()
-    finally:
-        bar.close()
     return None
 
 

@@ -1,0 +1,169 @@
+"""What ``vision-rc launch`` shows while the cell runs: liveliness, progress, the table.
+
+:class:`Monitor` is the launcher's view of the run (liveliness changes, the measured and
+true via-point errors, scored by :class:`~vision_rc.apps.report.Scorer`);
+:class:`Liveliness` says on stderr when a service's token goes and comes back;
+:func:`follow` draws the progress bar and prints one table row per finished cycle.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any, Protocol, TypeVar
+
+from vision_rc.apps.report import Scorer, row, table
+from vision_rc.errors import DecodeError
+from vision_rc.wire import messages as msg
+from vision_rc.wire.transport import ZenohTransport
+
+__all__ = ["Liveliness", "Monitor", "follow"]
+
+T = TypeVar("T")
+
+
+class Process(Protocol):
+    """What :class:`Liveliness` asks of a service process (``launch.Child``)."""
+
+    exit_code: int | None
+
+    def poll(self) -> int | None: ...
+
+
+class Liveliness:
+    """What launch says about liveliness tokens that come and go during the run."""
+
+    def __init__(self, children: Mapping[str, Process], remote: set[str]) -> None:
+        self.children = dict(children)
+        self.remote = remote
+        self.lost_at: dict[str, float] = {}
+
+    def report(self, events: Sequence[tuple[str, bool, float]]) -> None:
+        for service, alive, at in events:
+            child = self.children.get(service)
+            if child is None and service not in self.remote:
+                continue
+            if not alive:
+                if service in self.lost_at:
+                    continue
+                self.lost_at[service] = at
+                if child is None:
+                    state = "it runs on another host: stopped, or its link is cut"
+                elif child.poll() is None:
+                    state = "its process is still running: stopped, or unreachable"
+                else:
+                    state = f"its process exited with {child.exit_code}"
+                print(f"vision-rc launch: {service} lost (liveliness token gone; {state})",
+                      file=sys.stderr, flush=True)
+            elif service in self.lost_at:
+                gone = at - self.lost_at.pop(service)
+                print(f"vision-rc launch: {service} back after {gone:.1f} s",
+                      file=sys.stderr, flush=True)
+
+
+class Monitor:
+    """The launcher's view of the run: liveliness and the per-cycle errors."""
+
+    def __init__(self, n: int, transport: ZenohTransport) -> None:
+        self.n = n
+        self.scorer = Scorer(self.n)
+        self.lock = threading.Lock()
+        self.changed = threading.Event()
+        #: (service, alive, monotonic time) of every liveliness change, oldest first
+        self.events: list[tuple[str, bool, float]] = []
+        self.lost_reported: set[int] = set()
+        self.alive = transport.watch_alive()
+        self.alive.listeners.append(self._on_alive)
+        transport.subscribe(msg.TRACKER_ERROR, callback=self._on_measured)
+        transport.subscribe(msg.TRUTH_ERROR, callback=self._on_true)
+
+    def _on_alive(self, service: str, alive: bool) -> None:
+        with self.lock:
+            self.events.append((service, alive, time.monotonic()))
+        self.changed.set()
+
+    def take_events(self) -> list[tuple[str, bool, float]]:
+        with self.lock:
+            events, self.events = self.events, []
+        return events
+
+    def _on_measured(self, payload: bytes) -> None:
+        try:
+            e = msg.PoseError.decode(payload)
+        except DecodeError:
+            return
+        with self.lock:
+            self.scorer.add_measured(e)
+        self.changed.set()
+
+    def _on_true(self, payload: bytes) -> None:
+        try:
+            e = msg.TruthError.decode(payload)
+        except DecodeError:
+            return
+        with self.lock:
+            self.scorer.add_true(e)
+        self.changed.set()
+
+    def progress(self) -> tuple[list[int], int]:
+        """(finished cycles, via-points scored so far).
+
+        A cycle is finished when it is complete (:meth:`Scorer.complete`) or when the
+        truth of the cycle after next is all in: a message of it that has not come by
+        then was lost on the way (seen during a cut link) and never will, and launch must
+        not wait for it forever. Such a cycle is reported once on stderr.
+        """
+        with self.lock:
+            sc = self.scorer
+            done: list[int] = []
+            c = 0
+            while sc.complete(c) or len(sc.true.get(c + 2, {})) == self.n:
+                if not sc.complete(c) and c not in self.lost_reported:
+                    self.lost_reported.add(c)
+                    lost = self.n - len(sc.true.get(c, {}))
+                    print(f"vision-rc launch: cycle {c}: {lost} true via-point error(s) "
+                          "never arrived (lost in transport); the cycle is scored without "
+                          "them", file=sys.stderr, flush=True)
+                done.append(c)
+                c += 1
+            scored = sum(len(v) for v in sc.true.values())
+        return done, scored
+
+    def cycle_row(self, c: int) -> dict[str, Any]:
+        with self.lock:
+            return self.scorer.cycle(c)
+
+
+def follow(n: int, monitor: Monitor, dead: Callable[[], T | None], cycles: int,
+           stop: threading.Event, show: bool, liveliness: Liveliness) -> T | None:
+    """Progress bar and table until ``cycles`` complete cycles of ``n`` via-points; what
+    ``dead()`` returns (a required service that died) ends it and is returned."""
+    from tqdm import tqdm
+
+    printed = 0
+    bar = tqdm(total=cycles * n, unit="via", desc="via-points", disable=not show,
+               file=sys.stderr, dynamic_ncols=True, mininterval=0.5)
+    try:
+        if show:
+            tqdm.write(table({"cycles": []}), file=sys.stdout)
+        while not stop.is_set():
+            liveliness.report(monitor.take_events())
+            failed = dead()
+            if failed is not None:
+                return failed
+            done, scored = monitor.progress()
+            bar.n = min(scored, cycles * n)
+            bar.refresh()
+            while printed < len(done) and printed < cycles:
+                if show:
+                    tqdm.write(row(monitor.cycle_row(done[printed])), file=sys.stdout)
+                printed += 1
+            if printed >= cycles:
+                return None
+            monitor.changed.wait(0.5)
+            monitor.changed.clear()
+    finally:
+        bar.close()
+    return None
