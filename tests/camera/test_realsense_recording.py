@@ -113,3 +113,39 @@ def test_a_camera_info_of_another_size_is_refused_for_a_recording(recording, tmp
     other.write_text(yaml.safe_dump(CameraIntrinsics.from_fov(320, 240).to_camera_info()))
     with pytest.raises(ConfigError, match=r"640x480.*320x240"):
         open_source(f"realsense-file:{recording}", str(other))
+
+
+#: rs.align splats each depth pixel onto its footprint in the colour image with a z-test, so
+#: where footprints of a coarser depth stream overlap a colour pixel takes the nearer of
+#: two neighbours: on a tilted surface depth is biased towards the camera by up to half
+#: the depth step across one depth pixel. For the tilted marker at 1.26 m and depth at
+#: half the colour's resolution that is 1.6-1.9 mm (measured), so the bounds are
+DECIMATED_POS_TOL_M, DECIMATED_ROT_TOL_RAD = 2.5e-3, np.radians(0.5)
+
+
+def test_depth_of_another_geometry_is_aligned_to_the_colour_image(sim_frames, tmp_path):
+    """Depth recorded at half the resolution (its own intrinsics, as a RealSense's depth
+    stream has) comes out at the colour image's size, through rs.align, and the tracker
+    measures the marker on it within the aligner's own bias (nearer, never farther)."""
+    path = tmp_path / "half.db3"
+    write_recording(path, sim_frames, depth_decimation=2)
+    source = open_source(f"realsense-file:{path}")
+    try:
+        frames = list(source.frames())
+    finally:
+        source.close()
+    config = tracker_config(load_launch_file(DATA / "record.toml"))
+    on_original, on_played = Tracker(config), Tracker(config)
+    for original, back in zip(sim_frames, frames, strict=True):
+        assert back.depth_m is not None and back.depth_m.shape == original.depth_m.shape
+        a = on_original.process(RGBDFrame(rgb=original.rgb, depth=original.depth_m,
+                                           intrinsics=original.intrinsics,
+                                           stamp_ns=original.device_stamp_ns))
+        b = on_played.process(RGBDFrame(rgb=back.rgb, depth=back.depth_m,
+                                        intrinsics=back.intrinsics,
+                                        stamp_ns=back.device_stamp_ns))
+        assert b.accepted and b.quality.as_dict()["fused"]
+        err = pose_error(a.base_T_marker, b.base_T_marker)
+        assert np.linalg.norm(err[:3]) <= DECIMATED_POS_TOL_M
+        assert np.linalg.norm(err[3:]) <= DECIMATED_ROT_TOL_RAD
+        assert b.camera_T_marker[2, 3] < a.camera_T_marker[2, 3]  # the z-test's side

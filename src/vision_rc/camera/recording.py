@@ -59,12 +59,22 @@ def depth_to_z16(depth_m: np.ndarray, depth_unit_m: float) -> np.ndarray:
     return counts.astype(np.uint16)
 
 
+def _decimated(intr: CameraIntrinsics, k: int) -> CameraIntrinsics:
+    """The intrinsics of every ``k``-th pixel (pixel ``u' = u / k`` for ``u = 0, k, ...``)."""
+    return CameraIntrinsics(-(-intr.width // k), -(-intr.height // k), intr.fx / k,
+                            intr.fy / k, intr.cx / k, intr.cy / k, intr.distortion,
+                            f"{intr.name}/depth")
+
+
 def write_recording(path: str | Path, frames: Iterable[CameraFrame],
                     depth_unit_m: float = DEPTH_UNIT_M, fps: int = 30,
-                    serial: str = "vision-rc-sim") -> int:
+                    serial: str = "vision-rc-sim", depth_decimation: int = 1) -> int:
     """Record ``frames`` (all with depth, one size) to ``path``; returns the frame count.
 
     Stamps: each frame's ``device_stamp_ns`` becomes its hardware-clock timestamp (ms).
+    ``depth_decimation`` k > 1 records every k-th depth pixel of each row and column as a
+    depth stream of its own, smaller, geometry (as a RealSense's depth stream differs from
+    its colour stream), so playback has to align it to colour to use it.
     """
     import pyrealsense2 as rs
 
@@ -76,6 +86,10 @@ def write_recording(path: str | Path, frames: Iterable[CameraFrame],
     if any(f.depth_m is None or f.intrinsics != intr for f in items):
         raise ConfigError(f"{path}: every frame to record needs depth and the intrinsics "
                           "of the first")
+    if depth_decimation < 1:
+        raise ConfigError(f"depth decimation {depth_decimation}; expected a whole number >= 1")
+    k = depth_decimation
+    depth_intr = intr if k == 1 else _decimated(intr, k)
     if not 0 < depth_unit_m <= 0.01:
         raise ConfigError(f"depth unit {depth_unit_m} m; expected (0, 0.01] m")
     device = rs.software_device()
@@ -84,7 +98,7 @@ def write_recording(path: str | Path, frames: Iterable[CameraFrame],
     depth_sensor = device.add_sensor("Stereo Module")
     color_sensor = device.add_sensor("RGB Camera")
     depth_profile = depth_sensor.add_video_stream(
-        _stream(rs, rs.stream.depth, 0, intr, fps, 2, rs.format.z16))
+        _stream(rs, rs.stream.depth, 0, depth_intr, fps, 2, rs.format.z16))
     color_profile = color_sensor.add_video_stream(
         _stream(rs, rs.stream.color, 1, intr, fps, 3, rs.format.rgb8))
     depth_sensor.add_read_only_option(rs.option.depth_units, float(depth_unit_m))
@@ -104,11 +118,12 @@ def write_recording(path: str | Path, frames: Iterable[CameraFrame],
         stamp_ms = frame.device_stamp_ns / 1e6
         assert frame.depth_m is not None
         for sensor, profile, pixels, bpp in (
-                (depth_sensor, depth_profile, depth_to_z16(frame.depth_m, depth_unit_m), 2),
+                (depth_sensor, depth_profile,
+                 np.ascontiguousarray(depth_to_z16(frame.depth_m[::k, ::k], depth_unit_m)), 2),
                 (color_sensor, color_profile, np.ascontiguousarray(frame.rgb), 3)):
             sw = rs.software_video_frame()
             sw.pixels = pixels
-            sw.stride, sw.bpp = intr.width * bpp, bpp
+            sw.stride, sw.bpp = pixels.shape[1] * bpp, bpp
             sw.timestamp, sw.domain = stamp_ms, rs.timestamp_domain.hardware_clock
             sw.frame_number = number
             sw.profile = profile.as_video_stream_profile()
