@@ -6,7 +6,7 @@ camera (marker z along task +x, marker x along task +y, marker y along task +z).
 paper does not tabulate its curve; this one has the same character (about 0.4 m by
 0.25 m, a figure with one lobe tighter than the other, 60 via-points).
 
-The frame helpers implement DESIGN section 3: the robot is asked for
+The frame helpers implement docs/architecture.md §3: the robot is asked for
 ``base_T_camera(nominal) @ camera_T_task @ via_task`` and IK targets the flange through
 the nominal ``flange_T_marker``.
 """
