@@ -34,37 +34,16 @@ pytestmark = [pytest.mark.faults, pytest.mark.slow]
 ROOT = Path(__file__).resolve().parents[2]
 SHORT = ["--n", "30", "--T", "0.1", "--camera-rate", "0", "--quiet"]
 HIDDEN, OUTLIERS, SEED = 0.2, 0.02, 1
+#: SHORT and --seed as launch-file overrides
+SHORT_OVERRIDES = {"scenario.n": 30, "scenario.T": 0.1, "sim.camera_rate_hz": 0.0,
+                   "cell.seed": SEED}
 
 
-def _launch_file(tmp: Path, name: str, extra: str) -> Path:
-    text = (ROOT / "services" / "cell.toml").read_text().replace(
-        'config = "../calib/cell.toml"', f'config = "{ROOT / "calib" / "cell.toml"}"')
-    for table, fields in _tables(extra).items():
-        keys = {f.split("=")[0].strip() for f in fields.splitlines()}
-        text = "\n".join(ln for ln in text.splitlines()
-                         if ln.startswith("#") or ln.split("=")[0].strip() not in keys) + "\n"
-        if f"[{table}]\n" in text:
-            text = text.replace(f"[{table}]\n", f"[{table}]\n{fields}", 1)
-        else:  # a new table: before [[service]], whose tables end the file
-            text = text.replace("[[service]]", f"[{table}]\n{fields}\n[[service]]", 1)
-    path = tmp / f"{name}.toml"
-    path.write_text(text)
-    return path
-
-
-def _tables(extra: str) -> dict[str, str]:
-    out: dict[str, str] = defaultdict(str)
-    table = ""
-    for line in extra.strip().splitlines():
-        if line.startswith("["):
-            table = line.strip("[] ")
-        else:
-            out[table] += line + "\n"
-    return out
-
-
-def _run(tmp: Path, name: str, port: int, extra: str, *args: str):
-    launch_file = _launch_file(tmp, name, extra)
+def _run(tmp: Path, name: str, port: int, overrides: dict[str, object], *args: str):
+    """``vision-rc launch`` on services/cell.toml with ``overrides`` (written to a launch
+    file in ``tmp``: the services read it) and the short command line."""
+    launch_file = load_launch_file(ROOT / "services" / "cell.toml", overrides).write(
+        tmp / f"{name}.toml")
     out = tmp / name
     proc = subprocess.run(
         [sys.executable, "-m", "vision_rc.apps.cli", "launch", str(launch_file), *SHORT, "--seed",
@@ -72,8 +51,7 @@ def _run(tmp: Path, name: str, port: int, extra: str, *args: str):
         cwd=ROOT, capture_output=True, text=True, timeout=400)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     # what every service ran with: the file and the command line's overrides
-    return out, load_launch_file(launch_file).with_overrides(n=30, T=0.1, camera_rate_hz=0.0,
-                                                             seed=SEED)
+    return out, load_launch_file(launch_file).with_overrides(SHORT_OVERRIDES)
 
 
 def _messages(mcap: Path, topic: str):
@@ -86,13 +64,9 @@ def _messages(mcap: Path, topic: str):
 def lossy(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("lossy")
     learned = tmp / "learned.json"
-    out, launch = _run(tmp, "lossy", 17961, f"""
-[rc]
-save_learned = "{learned}"
-[faults]
-marker_hidden_share = {HIDDEN}
-tracker_outlier_share = {OUTLIERS}
-""", "--cycles", "5")
+    out, launch = _run(tmp, "lossy", 17961, {
+        "rc.save_learned": learned, "faults.marker_hidden_share": HIDDEN,
+        "faults.tracker_outlier_share": OUTLIERS}, "--cycles", "5")
     return out, launch, learned
 
 
@@ -206,11 +180,8 @@ def test_no_update_comes_from_a_refused_or_injected_measurement(lossy):
 def test_learned_control_points_apply_without_adaptation(lossy, tmp_path):
     out_lossy, _, learned = lossy
     assert learned.is_file()
-    out, _ = _run(tmp_path, "replay", 17962, f"""
-[rc]
-learned = "{learned}"
-learning = false
-""", "--cycles", "2")
+    out, _ = _run(tmp_path, "replay", 17962, {"rc.learned": learned, "rc.learning": False},
+                  "--cycles", "2")
     cycles = json.loads((out / "summary.json").read_text())["cycles"]
     before = json.loads((out_lossy / "summary.json").read_text())["cycles"]
     # from the first cycle on, as good as the trained run's end; no learning needed
@@ -226,15 +197,12 @@ learning = false
 
 
 def test_a_bumped_camera_is_reported_as_a_lasting_step_and_learned_anew(tmp_path):
-    probe = load_launch_file(ROOT / "services" / "cell.toml").with_overrides(n=30, T=0.1)
+    probe = load_launch_file(ROOT / "services" / "cell.toml", SHORT_OVERRIDES)
     sched = probe.schedule
     at_s = sched.via_sample(2, 0) * probe.cell_config.Ts - 0.05  # just before cycle 2
-    out, _ = _run(tmp_path, "bump", 17963, f"""
-[faults]
-camera_bump_at_s = {at_s:.3f}
-camera_bump_m = [0.008, 0.0, 0.0]
-camera_bump_deg = [0.0, 0.0, 0.3]
-""", "--cycles", "5")
+    out, _ = _run(tmp_path, "bump", 17963, {
+        "faults.camera_bump_at_s": round(at_s, 3), "faults.camera_bump_m": [0.008, 0.0, 0.0],
+        "faults.camera_bump_deg": [0.0, 0.0, 0.3]}, "--cycles", "5")
     assert "camera bumped at sample" in (out / "logs" / "sim.log").read_text()
     rc_log = (out / "logs" / "rc.log").read_text()
     assert "lasting step in the via-point errors from (cycle 2, via" in rc_log

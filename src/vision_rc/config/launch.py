@@ -392,7 +392,10 @@ def _parse(data: dict[str, Any], p: Path) -> LaunchFile:
         safety=_safety(rc_t, p, f"{where} [rc]"),
         faults=_faults(table(data, "faults", where), f"{where} [faults]"),
     )
-    lf.transport  # noqa: B018 -- validates cell name and entry endpoint
+    try:
+        lf.transport  # noqa: B018 -- validates cell name and entry endpoint
+    except ConfigError as exc:
+        raise ConfigError(f"{where} [cell]: {exc}") from None
     return lf
 
 
