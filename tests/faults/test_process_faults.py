@@ -57,16 +57,13 @@ LOSS_S = 1.0
 def short_launch_file(directory: Path, *, restartable: Sequence[str] = ()) -> Path:
     """``tests/data/record.toml`` with the four services (absolute calib path, and a lead-in
     long enough for any home the calib files may name)."""
-    text = (DATA / "record.toml").read_text().replace(
-        'config = "../../calib/cell.toml"', f'config = "{ROOT / "calib" / "cell.toml"}"')
-    text = re.sub(r"(?m)^lead_in_s = .*$", "lead_in_s = 3.0", text)
-    for name in ("recorder", "sim", "tracker", "rc"):
-        text += f'\n[[service]]\nname = "{name}"\n'
-        if name in restartable:
-            text += "restartable = true\n"
-    path = directory / "cell.toml"
-    path.write_text(text)
-    return path
+    from vision_rc.config.launch import load_launch_file
+
+    services = [{"name": name, **({"restartable": True} if name in restartable else {})}
+                for name in ("recorder", "sim", "tracker", "rc")]
+    return load_launch_file(DATA / "record.toml", {"scenario.lead_in_s": 3.0,
+                                                   "service": services}).write(
+        directory / "cell.toml")
 
 
 def log_times(path: Path, text: str) -> list[float]:

@@ -17,6 +17,7 @@ import pytest
 from procs import DATA, ROOT, vision_rc
 
 from vision_rc.apps.report import read_run
+from vision_rc.config.launch import load_launch_file
 from vision_rc.wire import messages as m
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
@@ -112,13 +113,9 @@ def test_sigint_stops_the_set_in_order_and_exits_0(tmp_path, processes):
 
 
 def test_a_dead_required_service_stops_the_rest_and_is_named(tmp_path):
-    launch_file = tmp_path / "broken.toml"
-    launch_file.write_text(
-        (DATA / "record.toml").read_text().replace(
-            'config = "../../calib/cell.toml"', f'config = "{ROOT / "calib" / "cell.toml"}"')
-        + '\n[[service]]\nname = "recorder"\n\n[[service]]\nname = "sim"\n\n'
-          '[[service]]\nname = "tracker"\nargs = ["--no-such-option"]\n\n'
-          '[[service]]\nname = "rc"\n')
+    launch_file = load_launch_file(DATA / "record.toml", {"service": [
+        {"name": "recorder"}, {"name": "sim"}, {"name": "tracker", "args": ["--no-such-option"]},
+        {"name": "rc"}]}).write(tmp_path / "broken.toml")
     proc = subprocess.run(
         [sys.executable, "-m", "vision_rc.apps.cli", "launch", str(launch_file), "--entry",
          "tcp/127.0.0.1:17804", "--out", str(tmp_path / "run"), "--quiet"],
@@ -152,12 +149,9 @@ def _children(pid):
 
 @pytest.mark.faults
 def test_tracker_killed_mid_run_is_restarted_and_learning_resumes(tmp_path, processes):
-    launch_file = tmp_path / "restart.toml"
-    launch_file.write_text(
-        (DATA / "record.toml").read_text().replace(
-            'config = "../../calib/cell.toml"', f'config = "{ROOT / "calib" / "cell.toml"}"')
-        + '\n[[service]]\nname = "recorder"\n\n[[service]]\nname = "sim"\n\n'
-          '[[service]]\nname = "tracker"\nrestartable = true\n\n[[service]]\nname = "rc"\n')
+    launch_file = load_launch_file(DATA / "record.toml", {"service": [
+        {"name": "recorder"}, {"name": "sim"}, {"name": "tracker", "restartable": True},
+        {"name": "rc"}]}).write(tmp_path / "restart.toml")
     out = tmp_path / "run"
     proc = vision_rc("launch", str(launch_file), "--cycles", "8", "--entry",
                      "tcp/127.0.0.1:17809", "--out", str(out), text=True)
