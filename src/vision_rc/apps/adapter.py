@@ -156,6 +156,7 @@ class Conformance:
         self.rows: list[Row] = []
         self.q0 = np.zeros(model.nq)
         self.stamps_ok = True
+        self.holds = True  # whether the robot held on an underrun: then a refusal is judged
 
     # ------------------------------------------------------------------ helpers
 
@@ -429,8 +430,8 @@ class Conformance:
         enough = bool(after) or self.mode == Mode.LOCKSTEP
         if said and not enough:
             measured += "; expected joint states while it holds (realtime)"
-        self._row(Check.UNDERRUN, said and enough and drift <= self.tolerance, measured,
-                  expected)
+        self.holds = self._row(Check.UNDERRUN, said and enough and drift <= self.tolerance,
+                               measured, expected)
 
     def _refusal(self, check: Check, reason: Refusal, rows: FloatArray, start: int | None,
                  period_ns: int | None, what: str) -> None:
@@ -443,7 +444,7 @@ class Conformance:
         time.sleep(WATCH_S if self.mode == Mode.REALTIME else 0.0)
         s = self.probe.latest()
         moved = 0.0
-        if self.stamps_ok:
+        if self.stamps_ok and self.holds:
             after = self._states_between(end_before + 1, 1 << 62)
             moved = max((float(np.max(np.abs(x.positions - held))) for _, x in after),
                         default=0.0)
@@ -454,7 +455,8 @@ class Conformance:
             counts += f" (waited {self.timeout:.0f} s for the count to grow)"
         if grew:
             counts += f"; taken: buffer_end grew to {s.buffer_end}"  # type: ignore[union-attr]
-        counts += f"; the robot moved {moved:.3g} rad"
+        counts += (f"; the robot stayed within {moved:.3g} rad of its last setpoint"
+                   if self.holds else "; motion not judged (it does not hold on an underrun)")
         self._row(check, got and not grew and moved <= self.tolerance, counts,
                   f"{what}: refused whole, counted as {reason.value!r}, the robot does not move")
 
@@ -492,7 +494,9 @@ class Conformance:
         if not self.stamps_ok:
             self._skip(Check.RESUME, "not measured: the stamps do not advance", expected)
             return
-        err, j, count, scale = self._tracking(start, end)
+        # from the end of the hold prefix: a realtime adapter takes the chunk from the
+        # sample it needs, and until then holds (what the underrun line judged)
+        err, j, count, scale = self._tracking(start + self._samples(PREFIX_S), end)
         measured = f"{text}; " + self._tracking_line(err, j, count, scale)
         if not reached:
             measured += f"; the clock did not reach sample {end} in {self.timeout:.0f} s"
