@@ -33,6 +33,7 @@ from vision_rc.core import BSplineGenerator, BSplineRC, sample_periodic, stabili
 from vision_rc.errors import ConfigError
 from vision_rc.plants.lagged import LaggedPlant, LaggedPlantConfig
 from vision_rc.sim.truth import load_sim_truth
+from vision_rc.task.schedule import Schedule
 
 pytestmark = pytest.mark.faults
 
@@ -344,26 +345,25 @@ def run_lagged_axis(kp: float, cycles: int, *, n: int = 30, N: int = 100,
     """The learning law on a lagging 2-axis plant (6 Hz loop at T = 0.1 s): the control
     points applied and the via-points measured per cycle, and the knot RMS per cycle."""
     d = 3
-    m = (d + 1) // 2
+    clock = Schedule.in_process(n, N, d)
     via = closed_yz_path(n)
     rc = BSplineRC(via, degree=d, kp=kp, r=4, seam="continuous")
     desired = sample_periodic(rc.nominal_control_points, d, N)
     plant = LaggedPlant(LaggedPlantConfig(f_n=f_n, zeta=0.7, gain=0.97, Ts=1e-3), dim=2,
-                        initial=desired[(-m * N) % (n * N)])
+                        initial=desired[clock.path_phase(0)])
     gen = BSplineGenerator.periodic_start(rc.nominal_control_points, N, degree=d)
     applied = np.zeros((cycles, n, 2))
     measured = np.zeros((cycles, n, 2))
-    for knot in range(cycles * n + m):
+    for knot in range(clock.end_knot(cycles)):
         c_point, i_point = divmod(knot, n)
         cp = rc.next_control_point()
         if c_point < cycles:
             applied[c_point, i_point] = cp
         y = plant.step(gen.push(cp))
-        if knot < m:
+        at = clock.via_at(knot * N)
+        if at is None:
             continue
-        c, i = divmod(knot - m, n)
-        if c >= cycles:
-            break
+        c, i = at
         measured[c, i] = y[0]
         rc.observe(c, i, via[i] - y[0])
     rms = np.sqrt(np.mean(np.sum((via[None] - measured) ** 2, axis=2), axis=1))
