@@ -24,6 +24,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "play": ("vision_rc.apps.play", "republish an MCAP log on zenoh"),
     "report": ("vision_rc.apps.report", "MCAP log -> summary.json and report.png"),
     "log": ("vision_rc.apps.logtools", "MCAP log tools (recover)"),
+    "cell": ("vision_rc.apps.cell", "set up and check a cell (init, check)"),
     "adapter": ("vision_rc.apps.adapter",
                 "robot-adapter contract: check a live adapter, serve the reference one"),
 }

@@ -17,9 +17,10 @@ marker and camera (:mod:`vision_rc.cellsetup.placement`) and writes, in ``DIR``:
 * ``robot.urdf`` -- only when the description needed changes (joints held fixed);
 * ``placement.json`` -- what the placement found, per via-point.
 
-The camera the simulator renders with is the designed one; the system believes it 21.5
-mm and 2.5 deg away (the same error, in the camera frame, as calib/): the robot is
-asked for the designed via-points through that belief, and learning has the rest to do.
+The system believes the designed camera pose (``base_T_camera.yaml``), so the robot is
+asked for exactly the via-points the placement checked; the camera the simulator
+renders with is 21.5 mm and 2.5 deg away from it (the same error, in the camera frame,
+as calib/), and the placement checked what that camera sees. Learning does the rest.
 """
 
 from __future__ import annotations
@@ -64,7 +65,7 @@ MARKER_MOUNT_ERROR = (np.array([0.0006, -0.0005, 0.0004]),
                       np.array([math.radians(0.18), 0.0, math.radians(0.24)]))
 #: the checkout's camera (calib/camera_info.yaml): ASUS Xtion PRO Live class
 CAMERA = CameraIntrinsics(640, 480, 570.0, 570.0, 319.5, 239.5, name="xtion_rgb")
-MARKER = {"dictionary": "DICT_6X6_250", "id": 42, "side_m": 0.150}
+MARKER: dict[str, Any] = {"dictionary": "DICT_6X6_250", "id": 42, "side_m": 0.150}
 _PAYLOAD_KG = 3.0
 _PAYLOAD_COM_M = 0.08
 _PAYLOAD_INERTIA = (0.01, 0.006)  #: about axes across the tool axis, about the tool axis
@@ -234,7 +235,7 @@ def _payload(a_f: FloatArray) -> dict[str, Any]:
 
 
 def _sim_truth(placement: Placement, a_f: FloatArray) -> str:
-    true_camera = placement.base_T_camera
+    true_camera = placement.true_base_T_camera
     true_mount = placement.flange_T_marker @ _transform(*MARKER_MOUNT_ERROR)
     data = {
         "base_T_camera": transform_to_mapping(true_camera, "base", "camera"),
@@ -253,7 +254,7 @@ def _sim_truth(placement: Placement, a_f: FloatArray) -> str:
             "# 21.5 mm and 2.5 deg about its optical axis from what base_T_camera.yaml says,\n"
             "# the marker mounting 0.9 mm and 0.3 deg off, every joint origin 1 mm and 0.1 deg\n"
             "# off (seed 7), a 3 kg payload 80 mm out along the tool axis, the same drive.\n")
-    return head + yaml.safe_dump(data, sort_keys=False)
+    return head + str(yaml.safe_dump(data, sort_keys=False))
 
 
 def _placement_json(placement: Placement, prepared: PreparedURDF) -> dict[str, Any]:
@@ -304,7 +305,8 @@ def init_cell(folder: str | Path, urdf: str | Path, flange_link: str, *,
     robot = RobotModel(prepared.path, flange_link)
     vias = fig15_via_points(60) if path_file is None else load_path_csv(path_file)
     camera, side = marker_intrinsics()
-    placement = place_cell(robot, vias, camera, side, home=home, options=options)
+    placement = place_cell(robot, vias, camera, side, home=home, options=options,
+                           camera_error=_transform(*CAMERA_ERROR))
     a_f = tool_axis(robot, placement.home)
     written: list[Path] = []
 
@@ -312,8 +314,7 @@ def init_cell(folder: str | Path, urdf: str | Path, flange_link: str, *,
         (out / name_).write_text(text)
         written.append(out / name_)
 
-    nominal_camera = placement.base_T_camera @ _transform(*CAMERA_ERROR)
-    save_transform(out / "base_T_camera.yaml", nominal_camera, "base", "camera",
+    save_transform(out / "base_T_camera.yaml", placement.base_T_camera, "base", "camera",
                    "The system's belief of the camera pose in the robot base frame (OpenCV\n"
                    "optical frame), written by `vision-rc cell init`: a rough calibration,\n"
                    "21.5 mm and 2.5 deg about the optical axis away from the truth (which\n"

@@ -136,11 +136,17 @@ class ViaCheck:
 
 @dataclass(frozen=True)
 class Placement:
-    """A placement found by :func:`place_cell` (the designed = true camera pose)."""
+    """A placement found by :func:`place_cell`.
+
+    ``base_T_camera`` is the designed camera pose, the belief the robot is asked through
+    (``base_T_task = base_T_camera @ camera_T_task``); ``true_base_T_camera`` the camera
+    that looks (the simulator's), which the view checks used.
+    """
 
     base_T_task: FloatArray
     camera_T_task: FloatArray
     base_T_camera: FloatArray
+    true_base_T_camera: FloatArray
     flange_T_marker: FloatArray
     home: FloatArray
     q_path: FloatArray  #: (n, nq) IK solutions of the via-points from ``home``
@@ -304,8 +310,8 @@ def view_checks(robot: RobotModel, q_path: FloatArray, base_T_marker: FloatArray
 
     ``base_T_marker`` are where the marker is at each via-point, ``base_T_camera`` the
     camera that looks (the true one in the simulator). ``occlusion`` casts rays from the
-    camera to the marker's centre and corners through the robot's collision shapes at
-    each ``q_path`` row (PyBullet; the URDF's meshes must load).
+    camera to the marker's centre and corners through the robot's visual shapes (what
+    the camera renders) at each ``q_path`` row (PyBullet; the URDF's meshes must load).
     """
     camera_T_base = invert(base_T_camera)
     h = marker_side_m / 2
@@ -342,11 +348,17 @@ def view_checks(robot: RobotModel, q_path: FloatArray, base_T_marker: FloatArray
 
 def _occlusion(robot: RobotModel, q_path: FloatArray, base_T_marker: FloatArray,
                base_T_camera: FloatArray, points: FloatArray) -> list[str | None]:
+    import tempfile
+
     import pybullet as pb
 
+    from vision_rc.cellsetup.urdf import visuals_as_collision
+
+    tmp = tempfile.TemporaryDirectory(prefix="vrc_view_")
     client = pb.connect(pb.DIRECT)
     try:
-        body = pb.loadURDF(str(robot.urdf), useFixedBase=True, physicsClientId=client)
+        seen = visuals_as_collision(robot.urdf, Path(tmp.name) / "visuals.urdf")
+        body = pb.loadURDF(str(seen), useFixedBase=True, physicsClientId=client)
         if body < 0:
             raise ConfigError(f"PyBullet could not load {robot.urdf}")
         index: dict[str, int] = {}
@@ -372,22 +384,32 @@ def _occlusion(robot: RobotModel, q_path: FloatArray, base_T_marker: FloatArray,
         return out
     finally:
         pb.disconnect(physicsClientId=client)
+        tmp.cleanup()
 
 
 def place_cell(robot: RobotModel, task_T_marker: FloatArray, intrinsics: CameraIntrinsics,
                marker_side_m: float, home: FloatArray | None = None,
-               options: PlacementOptions | None = None) -> Placement:
+               options: PlacementOptions | None = None,
+               camera_error: FloatArray | None = None) -> Placement:
     """Find a task, marker and camera placement for ``robot`` (see the module doc).
 
     ``home`` (given): IK seeds from it and the task is searched near where it puts the
-    flange; otherwise the best centre configuration becomes the home. Raises
+    flange; otherwise the best centre configuration becomes the home. ``camera_error``
+    is ``inv(true) @ believed`` of the camera (default: none): the robot is asked for
+    the via-points through the belief, the marker is seen by the true camera. Raises
     :class:`ConfigError` naming the most common reason when no candidate works.
     """
+    error_inv = np.eye(4) if camera_error is None else invert(camera_error)
     opts = options or PlacementOptions()
     vias = np.asarray(task_T_marker, dtype=float)
     if vias.ndim != 3 or vias.shape[1:] != (4, 4):
         raise ConfigError(f"task_T_marker must have shape (n, 4, 4), got {vias.shape}")
     if home is not None:
+        home = np.asarray(home, dtype=float)
+        if home.shape != (robot.nq,):
+            raise ConfigError(f"home has {home.size} joint angles, but {robot.urdf.name} has "
+                              f"{robot.nq} arm joints ({', '.join(robot.joint_names)}); give "
+                              f"{robot.nq}")
         home = robot.check_q(home, "home")
         if not robot.within_limits(home):
             raise ConfigError(f"home {home.tolist()} is outside the joint limits "
@@ -439,15 +461,17 @@ def place_cell(robot: RobotModel, task_T_marker: FloatArray, intrinsics: CameraI
     ranked.sort(key=lambda r: -r[0])
     for score, c, q_path, base_T_camera in ranked:
         base_T_marker = base_targets(vias, base_T_camera, camera_T_task)
-        checks = view_checks(robot, q_path, base_T_marker, base_T_camera, intrinsics,
-                             marker_side_m, opts)
+        checks = view_checks(robot, q_path, base_T_marker, base_T_camera @ error_inv,
+                             intrinsics, marker_side_m, opts)
         bad = [p for v in checks for p in v.problems(opts)]
         if bad:
             reasons[f"not seen: {bad[0]}"] = reasons.get(f"not seen: {bad[0]}", 0) + 1
             continue
         seed = c.q if home is None else home
         return Placement(base_T_task=c.base_T_task, camera_T_task=camera_T_task,
-                         base_T_camera=base_T_camera, flange_T_marker=c.flange_T_marker,
+                         base_T_camera=base_T_camera,
+                         true_base_T_camera=base_T_camera @ error_inv,
+                         flange_T_marker=c.flange_T_marker,
                          home=seed.copy(), q_path=q_path, vias=checks,
                          tool_tilt_deg=c.tilt_deg, score=score, tried=tried)
     summary = "; ".join(f"{k} ({v})" for k, v in sorted(reasons.items(), key=lambda kv: -kv[1]))

@@ -17,10 +17,12 @@ import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from vision_rc.errors import ConfigError
 
-__all__ = ["ArmChain", "PreparedURDF", "arm_chain", "prepare_urdf", "resolve_mesh"]
+__all__ = ["ArmChain", "PreparedURDF", "arm_chain", "prepare_urdf", "resolve_mesh",
+           "visuals_as_collision"]
 
 #: joint types with one coordinate that move
 _MOVABLE = frozenset({"revolute", "continuous", "prismatic"})
@@ -51,11 +53,13 @@ class PreparedURDF:
         return bool(self.changes)
 
 
-def _parse(urdf: Path) -> ET.ElementTree:
+def _parse(urdf: Path) -> tuple[Any, ET.Element]:
+    """The parsed file and its root element."""
     try:
-        return ET.parse(urdf)
+        tree = ET.parse(urdf)
     except (OSError, ET.ParseError) as exc:
         raise ConfigError(f"{urdf}: cannot read the URDF: {exc}") from exc
+    return tree, tree.getroot()
 
 
 def arm_chain(urdf: str | Path, flange_link: str) -> ArmChain:
@@ -65,19 +69,19 @@ def arm_chain(urdf: str | Path, flange_link: str) -> ArmChain:
     that does not have 6 or 7 revolute joints, naming what it found.
     """
     path = Path(urdf)
-    root = _parse(path).getroot()
+    _, root = _parse(path)
     links = [str(link.get("name")) for link in root.findall("link")]
     if flange_link not in links:
         raise ConfigError(f"{path}: flange link {flange_link!r} is not a link of this "
                           f"description; links: {links}")
     parent_of: dict[str, tuple[str, str, str]] = {}  # child link -> (joint, type, parent)
     for joint in root.findall("joint"):
-        parent, child = joint.find("parent"), joint.find("child")
-        if parent is None or child is None:
+        parent_el, child_el = joint.find("parent"), joint.find("child")
+        if parent_el is None or child_el is None:
             raise ConfigError(f"{path}: joint {joint.get('name')!r} needs <parent link> and "
                               "<child link>")
-        parent_of[str(child.get("link"))] = (str(joint.get("name")), str(joint.get("type")),
-                                             str(parent.get("link")))
+        parent_of[str(child_el.get("link"))] = (str(joint.get("name")), str(joint.get("type")),
+                                                str(parent_el.get("link")))
     chain: list[tuple[str, str]] = []
     link = flange_link
     seen = {link}
@@ -138,8 +142,7 @@ def prepare_urdf(urdf: str | Path, flange_link: str, out: str | Path) -> Prepare
     """
     src = Path(urdf).resolve()
     chain = arm_chain(src, flange_link)
-    tree = _parse(src)
-    root = tree.getroot()
+    tree, root = _parse(src)
     changes: list[str] = []
     held = set(chain.held_fixed)
     for joint in root.findall("joint"):
@@ -188,3 +191,30 @@ def prepare_urdf(urdf: str | Path, flange_link: str, out: str | Path) -> Prepare
     target.parent.mkdir(parents=True, exist_ok=True)
     tree.write(target, encoding="utf-8", xml_declaration=True)
     return PreparedURDF(target.resolve(), chain, tuple(changes))
+
+
+def visuals_as_collision(urdf: str | Path, out: str | Path) -> Path:
+    """Write a copy of ``urdf`` whose collision shapes are its visual shapes.
+
+    What the camera renders is the visual geometry; a ray test against this copy finds
+    the links that hide the marker (mesh paths made absolute, collisions replaced).
+    """
+    src = Path(urdf).resolve()
+    tree, root = _parse(src)
+    for link in root.findall("link"):
+        for collision in link.findall("collision"):
+            link.remove(collision)
+        for visual in link.findall("visual"):
+            collision = ET.SubElement(link, "collision")
+            for tag in ("origin", "geometry"):
+                element = visual.find(tag)
+                if element is not None:
+                    collision.append(element)
+    for mesh in root.iter("mesh"):
+        filename = mesh.get("filename")
+        found = resolve_mesh(filename, src) if filename else None
+        if found is not None:
+            mesh.set("filename", str(found))
+    target = Path(out)
+    tree.write(target, encoding="utf-8", xml_declaration=True)
+    return target
