@@ -215,8 +215,6 @@ def write_report(run: RunLog, png: Path, max_cycles: int | None = None) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from vision_rc.core.bspline import periodic_control_points, sample_periodic
-
     meta = run.meta
     n = int(meta["n"])
     cycles = run.scorer.complete_cycles()
@@ -224,7 +222,21 @@ def write_report(run: RunLog, png: Path, max_cycles: int | None = None) -> None:
         cycles = cycles[:max_cycles]
     fig, axes = plt.subplots(2, 2, figsize=(13, 9))
     ax_decay, ax_path, ax_cycle, ax_along = axes.ravel()
+    _plot_decay(ax_decay, run, cycles, n)
+    sched = _schedule(meta) if cycles else None
+    path, per_cycle = _plot_path(ax_path, run, cycles, sched)
+    _plot_cycles(ax_cycle, run, cycles)
+    _plot_along(ax_along, run, cycles, sched, path, per_cycle, n)
+    title = (f"{meta.get('scenario')} - n = {n}, T = {meta.get('T')} s, degree "
+             f"{meta.get('degree')}, kp = {meta.get('kp')}, seed {meta.get('seed')}")
+    fig.suptitle(title)
+    fig.tight_layout()
+    png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
 
+
+def _plot_decay(ax_decay: Any, run: RunLog, cycles: list[int], n: int) -> None:
     # (a) error decay at the via-points, y and z, true and measured
     for c in cycles:
         x = c + np.arange(n) / n
@@ -245,11 +257,17 @@ def write_report(run: RunLog, png: Path, max_cycles: int | None = None) -> None:
     ax_decay.axhline(0, color="k", lw=0.5)
     ax_decay.legend(fontsize=8)
 
+
+def _plot_path(ax_path: Any, run: RunLog, cycles: list[int], sched: Schedule | None
+               ) -> tuple[FloatArray | None, dict[int, list[tuple[int, FloatArray]]]]:
+    """Panel (b); returns the desired path (one period) and the true marker positions of
+    each cycle by path phase, which panel (d) reuses."""
+    from vision_rc.core.bspline import periodic_control_points, sample_periodic
+
     # (b) yz path before / after
-    sched = _schedule(meta) if cycles else None
     path = None
     if run.via_task is not None and sched is not None:
-        degree, N = int(meta["degree"]), sched.N
+        degree, N = sched.degree, sched.N
         path = sample_periodic(periodic_control_points(run.via_task, degree), degree, N)
         loop = np.vstack([path, path[:1]])
         ax_path.plot(loop[:, 1] * 1e3, loop[:, 2] * 1e3, "k--", lw=1, label="desired")
@@ -268,7 +286,10 @@ def write_report(run: RunLog, png: Path, max_cycles: int | None = None) -> None:
     ax_path.set(xlabel="y task (mm)", ylabel="z task (mm)", title="(b) yz path before / after",
                 aspect="equal")
     ax_path.legend(fontsize=8)
+    return path, per_cycle
 
+
+def _plot_cycles(ax_cycle: Any, run: RunLog, cycles: list[int]) -> None:
     # (c) per cycle: at the knots and between them
     if cycles:
         rows = [run.scorer.cycle(c) for c in cycles]
@@ -286,6 +307,10 @@ def write_report(run: RunLog, png: Path, max_cycles: int | None = None) -> None:
     ax_cycle.grid(True, which="both", alpha=0.3)
     ax_cycle.legend(fontsize=8)
 
+
+def _plot_along(ax_along: Any, run: RunLog, cycles: list[int], sched: Schedule | None,
+                path: FloatArray | None, per_cycle: dict[int, list[tuple[int, FloatArray]]],
+                n: int) -> None:
     # (d) along one cycle, before and after
     if path is not None and cycles and sched is not None:
         for c, style in ((cycles[0], "C3-"), (cycles[-1], "C2-")):
@@ -301,13 +326,6 @@ def write_report(run: RunLog, png: Path, max_cycles: int | None = None) -> None:
     ax_along.set(xlabel="knot (via-point index)", ylabel="true position error (mm)",
                  title="(d) along one cycle: knots (dots) and between")
     ax_along.legend(fontsize=8)
-    title = (f"{meta.get('scenario')} - n = {n}, T = {meta.get('T')} s, degree "
-             f"{meta.get('degree')}, kp = {meta.get('kp')}, seed {meta.get('seed')}")
-    fig.suptitle(title)
-    fig.tight_layout()
-    png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(png, dpi=110)
-    plt.close(fig)
 
 
 def _fmt(value: float | None, scale: float, digits: int = 3) -> str:
