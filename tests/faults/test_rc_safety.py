@@ -1,19 +1,23 @@
-"""Safety limits in the rc (issue 7): the workspace rc of the services, driven in-process
-through the same methods its service loop calls (no transport), on the short cell of
-``tests/data/record.toml`` (12 via-points, T = 0.1 s)."""
+"""Safety limits in the rc (issue 7): the workspace rc's real service loop, stepped
+in-process on an in-memory bus, on the short cell of ``tests/data/record.toml``
+(12 via-points, T = 0.1 s)."""
 
 from __future__ import annotations
 
+import dataclasses
+import threading
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from vision_rc.config.launch import load_launch_file
+from vision_rc.config.launch import ServiceSpec, load_launch_file
 from vision_rc.config.learned import load_learned, save_learned
 from vision_rc.errors import ConfigError
-from vision_rc.services.rc import WorkspaceRC
+from vision_rc.services.rc import RcLoop, WorkspaceRC
 from vision_rc.wire import messages as m
+from vision_rc.wire.status import Health
+from vision_rc.wire.transport import MemoryBus
 
 pytestmark = pytest.mark.faults
 
@@ -40,26 +44,52 @@ def _error(rc, cycle, via, value):
                        np.asarray(value, dtype=float), 0.9, True, "").encode()
 
 
-def _stream(rc, chunks, cycles, error_of, history=None):
-    """Hand out control points and feed each via-point's error once it is handed out
-    (as the service loop does, minus the transport) until ``cycles`` cycles are
-    complete; the guard runs after each cycle. ``history`` collects every point sent."""
-    n = rc.n
-    while rc.completed < cycles - 1:
-        chunks.append(rc.next_chunk())
-        if history is not None:
-            history.update(rc.sent)
-        s = rc.j - 1
-        cycle, via = divmod(s, n)
-        if cycle < cycles:
-            value = error_of(cycle, via)
-            if value is not None:
-                rc.take(_error(rc, cycle, via, value))
-        last = rc.j - n + rc.r
-        if last >= 0 and (last + 1) % n == 0:
-            rc.completed = last // n
-            rc.end_cycle(last // n)
-    return chunks
+class Bench:
+    """The rc's real service loop (:class:`RcLoop`) alone on an in-memory bus.
+
+    The test plays the sim (one status: it is far ahead, so the lockstep loop never
+    waits for it) and the tracker (each via-point's error goes out once its control point
+    has, as the tracker's would); what the rc publishes is collected.
+    """
+
+    def __init__(self, launch):
+        launch = dataclasses.replace(launch, services=(ServiceSpec("rc"),))
+        self.bus = MemoryBus()
+        probe = self.bus.transport()
+        self.chunks: list[tuple[int, np.ndarray]] = []
+        self.texts: list[str] = []
+        probe.subscribe(m.ROBOT_SETPOINTS, callback=self._on_chunk)
+        probe.subscribe(m.RC_STATUS, callback=lambda p: self.texts.append(
+            m.RcStatus.decode(p).message))
+        self.errors = probe.publisher(m.TRACKER_ERROR)
+        self.loop = RcLoop(launch, self.bus.transport(), threading.Event())
+        self.rc = self.loop.rc
+        probe.publisher(m.SIM_STATUS).put(m.SimStatus(0, 0, 10**6).encode())
+        assert self.loop.open()
+        self.loop.begin()
+
+    def _on_chunk(self, payload):
+        chunk = m.SetpointChunk.decode(payload)
+        self.chunks.append((chunk.knot, chunk.positions))
+
+    def run(self, error_of, until, history=None):
+        """Step the loop until ``until(rc)``; ``error_of(cycle, via)`` is the error the
+        tracker sends for each via-point handed out. ``history`` collects every control
+        point sent."""
+        rc = self.rc
+        while not until(rc):
+            assert self.loop.step()
+            if history is not None:
+                history.update(rc.sent)
+            cycle, via = divmod(rc.j - 1, rc.n)
+            self.errors.put(_error(rc, cycle, via, error_of(cycle, via)))
+
+    def text(self):
+        return " ".join(self.texts)
+
+
+def _cycles_done(cycles):
+    return lambda rc: rc.completed >= cycles - 1
 
 
 def _setpoints(chunks):
@@ -67,13 +97,10 @@ def _setpoints(chunks):
 
 
 def test_no_control_point_leaves_its_deviation_bound(tmp_path):
-    launch = _launch(tmp_path, "max_deviation_m = 0.01\nmax_deviation_deg = 1.0")
-    rc = WorkspaceRC(launch)
-    chunks = rc.start()
+    bench = Bench(_launch(tmp_path, "max_deviation_m = 0.01\nmax_deviation_deg = 1.0"))
+    rc = bench.rc
     big = np.r_[0.03, -0.02, 0.02, 0.03, 0.0, -0.03]  # 40 mm and 2.4 deg each via-point
-    _stream(rc, chunks, 1, lambda c, v: big)
-    while rc.j < 2 * rc.n:
-        chunks.append(rc.next_chunk())
+    bench.run(lambda c, v: big, until=lambda rc: rc.j >= 2 * rc.n)
     nominal = rc.rc.nominal_control_points
     sent = np.array([rc.sent[s] for s in range(rc.n, 2 * rc.n)])  # cycle 1
     delta = sent - nominal
@@ -83,10 +110,9 @@ def test_no_control_point_leaves_its_deviation_bound(tmp_path):
     # no wind-up: what the learning law holds is the bounded point, not beyond it
     held = rc.rc.control_points - nominal
     assert np.linalg.norm(held[:, :3], axis=1).max() <= 0.01 + 1e-12
-    assert rc.bounded[1] > 0
-    events = " ".join(t for t in rc.status_messages())
-    assert "bounded to 10 mm / 1 deg from nominal" in events
-    assert rc.health == "ok"
+    assert rc.stats[1].bounded > 0
+    assert "bounded to 10 mm / 1 deg from nominal" in bench.text()
+    assert rc.health is Health.OK
 
 
 def test_default_bound_is_50_mm_and_5_deg():
@@ -99,60 +125,58 @@ def _limits_ok(rc, q, before):
     return rc.limits.violation(q, before, 0) is None
 
 
+def _two_cycles_and_a_bit(rc):
+    return rc.j >= 3 * rc.n - rc.r
+
+
 def test_a_chunk_beyond_the_acceleration_limit_is_not_sent_and_the_robot_brakes(tmp_path):
     probe = WorkspaceRC(_launch(tmp_path, name="probe.toml"))
     q0 = _setpoints(probe.start() + [probe.next_chunk() for _ in range(2 * probe.n)])
     acc = np.abs(np.diff(q0, n=2, axis=0)).max(axis=0) / probe.Ts**2
     limit = 1.2 * acc  # the nominal path keeps it; a 30 mm correction at one via does not
     # the outlier gate would hold a lone 30 mm jump back; open it, it is not tested here
-    launch = _launch(tmp_path, "outlier_gate_m = 1.0\njoint_acceleration_limit = [" +
-                     ", ".join(f"{a:.6g}" for a in limit) + "]")
-    rc = WorkspaceRC(launch)
-    chunks = rc.start()
+    bench = Bench(_launch(tmp_path, "outlier_gate_m = 1.0\njoint_acceleration_limit = [" +
+                          ", ".join(f"{a:.6g}" for a in limit) + "]"))
+    rc = bench.rc
     kick = np.r_[0.0, 0.0, 0.03, 0.0, 0.0, 0.0]
-    _stream(rc, chunks, 1, lambda c, v: kick if v == 5 else np.zeros(6))
-    for _ in range(rc.n):
-        chunks.append(rc.next_chunk())
-    assert rc.health == "fault:joint_limits"
-    q = _setpoints(chunks)
+    bench.run(lambda c, v: kick if (c, v) == (0, 5) else np.zeros(6), _two_cycles_and_a_bit)
+    assert rc.health is Health.FAULT_JOINT_LIMITS
+    q = _setpoints(bench.chunks)
     # everything sent keeps every limit, the stop included
     assert _limits_ok(rc, q[2:], q[:2])
     # ... and the robot ends at rest (the last safe reference, held)
     tail = q[-rc.N:]
     np.testing.assert_array_equal(tail, np.tile(tail[-1], (rc.N, 1)))
-    assert not rc.learning_on
-    text = " ".join(rc.status_messages())
+    assert not rc.learning
+    text = bench.text()
     assert "joint_limits: setpoint chunk refused" in text and "acceleration limit" in text
     assert '"fault":"fault:joint_limits"' in text
 
 
 def test_an_unreachable_pose_holds_the_last_safe_reference_and_faults(tmp_path):
     # bounds wide open so the learning can ask for a pose the arm cannot reach
-    launch = _launch(tmp_path, "max_deviation_m = 5.0\nmax_deviation_deg = 90.0")
-    rc = WorkspaceRC(launch)
-    chunks = rc.start()
+    bench = Bench(_launch(tmp_path, "max_deviation_m = 5.0\nmax_deviation_deg = 90.0"))
+    rc = bench.rc
     away = np.r_[1.5, 1.5, 1.5, 0.0, 0.0, 0.0]  # 2.6 m off: out of reach
-    _stream(rc, chunks, 1, lambda c, v: away)
-    for _ in range(rc.n):
-        chunks.append(rc.next_chunk())
-    assert rc.health == "fault:unreachable"
-    q = _setpoints(chunks)
+    bench.run(lambda c, v: away, _two_cycles_and_a_bit)
+    assert rc.health is Health.FAULT_UNREACHABLE
+    q = _setpoints(bench.chunks)
     assert _limits_ok(rc, q[2:], q[:2])
     assert np.all(np.isfinite(q))
     np.testing.assert_array_equal(q[-1], q[-rc.N])  # held
-    assert "unreachable: IK" in " ".join(rc.status_messages())
+    assert "unreachable: IK" in bench.text()
 
 
 def test_divergence_guard_freezes_learning_and_restores_the_best_cycle(tmp_path):
-    rc = WorkspaceRC(_launch(tmp_path))
-    chunks = rc.start()
-    size = {0: 0.002, 1: 0.003, 2: 0.0045, 3: 0.001, 4: 0.001}  # grows twice running
+    bench = Bench(_launch(tmp_path))
+    rc = bench.rc
+    size = {0: 0.002, 1: 0.003, 2: 0.0045}  # grows twice running, then 1 mm
 
     def error(cycle, via):
-        return np.r_[size[cycle], 0.0, 0.0, 0.0, 0.0, 0.0]
+        return np.r_[size.get(cycle, 0.001), 0.0, 0.0, 0.0, 0.0, 0.0]
 
     sent = {}
-    _stream(rc, chunks, 5, error, sent)
+    bench.run(error, _cycles_done(5), sent)
     assert rc.guard.frozen and rc.guard.best_cycle == 0
     assert "grew 2 cycles running" in rc.frozen_reason
     cycle0 = np.array([sent[i] for i in range(rc.n)])  # what ran in cycle 0
@@ -161,23 +185,24 @@ def test_divergence_guard_freezes_learning_and_restores_the_best_cycle(tmp_path)
     later = range(rc.j - rc.n, rc.j)
     np.testing.assert_allclose(np.array([sent[s] for s in later]),
                                cycle0[[s % rc.n for s in later]], atol=1e-12)
-    assert rc.ignored[4] > 0 and rc.used[4] == 0  # errors after the freeze are not used
-    text = " ".join(rc.status_messages())
+    # errors after the freeze are not used
+    assert rc.stats[4].ignored > 0 and rc.stats[4].used == 0
+    text = bench.text()
     assert "divergence guard" in text and '"frozen"' in text
 
 
 def test_noise_at_the_error_floor_does_not_trip_the_guard(tmp_path):
-    rc = WorkspaceRC(_launch(tmp_path))
-    chunks = rc.start()
-    size = {0: 0.0002, 1: 0.0003, 2: 0.0005, 3: 0.0008}  # grows, but below 1 mm
-    _stream(rc, chunks, 4, lambda c, v: np.r_[0.0, size[c], 0.0, 0.0, 0.0, 0.0])
-    assert not rc.guard.frozen and rc.used[3] == rc.n
+    bench = Bench(_launch(tmp_path))
+    size = [0.0002, 0.0003, 0.0005, 0.0008]  # grows, but below 1 mm
+    bench.run(lambda c, v: np.r_[0.0, size[min(c, 3)], 0.0, 0.0, 0.0, 0.0], _cycles_done(4))
+    rc = bench.rc
+    assert not rc.guard.frozen and rc.stats[3].used == rc.n
 
 
 def test_learned_control_points_save_load_and_apply_without_adaptation(tmp_path):
-    trained = WorkspaceRC(_launch(tmp_path, name="train.toml"))
-    chunks = trained.start()
-    _stream(trained, chunks, 2, lambda c, v: np.r_[0.004, -0.002, 0.001, 0.0, 0.01, 0.0])
+    train = Bench(_launch(tmp_path, name="train.toml"))
+    train.run(lambda c, v: np.r_[0.004, -0.002, 0.001, 0.0, 0.01, 0.0], _cycles_done(2))
+    trained = train.rc
     path = tmp_path / "learned.json"
     save_learned(path, trained.learned())
     learned = load_learned(path)
@@ -185,15 +210,16 @@ def test_learned_control_points_save_load_and_apply_without_adaptation(tmp_path)
     moved = learned.control_points - trained.rc.nominal_control_points
     assert np.abs(moved).max() > 1e-3
 
-    replay = WorkspaceRC(_launch(tmp_path, f'learned = "{path}"\nlearning = false',
-                                 name="replay.toml"))
-    chunks = replay.start()
-    _stream(replay, chunks, 2, lambda c, v: np.r_[0.004, 0.0, 0.0, 0.0, 0.0, 0.0])
+    bench = Bench(_launch(tmp_path, f'learned = "{path}"\nlearning = false',
+                          name="replay.toml"))
+    bench.run(lambda c, v: np.r_[0.004, 0.0, 0.0, 0.0, 0.0, 0.0], _cycles_done(2))
+    replay = bench.rc
     sent = np.array([replay.sent[s] for s in range(replay.j - replay.n, replay.j)])
     order = [s % replay.n for s in range(replay.j - replay.n, replay.j)]
     np.testing.assert_allclose(sent, learned.control_points[order], atol=1e-12)
-    assert sum(replay.used.values()) == 0 and sum(replay.ignored.values()) > 0
-    assert "learned control points applied as they are" in " ".join(replay.status_messages())
+    assert sum(st.used for st in replay.stats.values()) == 0
+    assert sum(st.ignored for st in replay.stats.values()) > 0
+    assert "learned control points applied as they are" in bench.text()
 
 
 def test_learned_file_for_another_path_is_refused_naming_the_field(tmp_path):

@@ -10,6 +10,7 @@ import pytest
 from vision_rc.config.launch import load_launch_file
 from vision_rc.services.rc import WorkspaceRC
 from vision_rc.wire import messages as m
+from vision_rc.wire.status import Health
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -43,8 +44,8 @@ def test_used_rejected_and_refused_are_counted_apart(rc):
     rc.take(_error(rc, 0, 99))  # no such via-point
     rc.take(_error(rc, 5, 0))  # from the future
     rc.take(b"\x00garbage")
-    assert rc.used[0] == 1 and rc.rejected[0] == 1
-    assert rc.rejected_reasons[0] == {"no_marker": 1}
+    assert rc.stats[0].used == 1 and rc.stats[0].rejected == 1
+    assert rc.stats[0].rejected_reasons == {"no_marker": 1}
     assert rc.refused == {"repeated_or_late": 1, "stamp": 1, "via_index": 1, "future": 1,
                           "decode": 1}
 
@@ -85,7 +86,7 @@ def test_needed_and_missing(rc):
     assert needed == list(range(0, 8))
     rc.take(_error(rc, 0, 0))
     rc.give_up(rc.needed())
-    assert rc.missing[0] == 7 and rc.needed() == []
+    assert rc.stats[0].missing == 7 and rc.needed() == []
     rc.take(_error(rc, 0, 4))  # arrives after the rc gave up on it
     assert rc.refused["repeated_or_late"] == 1
 
@@ -100,4 +101,4 @@ def test_setpoints_are_continuous_and_within_limits(launch):
     speed = np.abs(np.diff(np.vstack([rc.home, q]), axis=0)) / rc.Ts
     assert np.all(speed <= rc.robot.limits.velocity)
     assert np.all((q >= rc.robot.limits.lower) & (q <= rc.robot.limits.upper))
-    assert rc.health == "ok"
+    assert rc.health is Health.OK
