@@ -92,7 +92,8 @@ def test_lockstep_runs_exactly_as_far_as_the_buffer_and_says_where_it_ends(robot
     seen = bus.transport()
     statuses = seen.subscribe(msg.SIM_STATUS)
     states = seen.subscribe(msg.ROBOT_JOINT_STATES)
-    adapter = KinematicAdapter(robot, bus.transport(), Mode.LOCKSTEP, rate_hz=100.0)
+    adapter = KinematicAdapter(robot, bus.transport(), Mode.LOCKSTEP, rate_hz=100.0,
+                               knot_samples=100)
     seen.publisher(msg.ROBOT_SETPOINTS).put(chunk(0, hold(robot, 250)))
     for _ in range(5):
         adapter.step(timeout=0.0)
@@ -100,7 +101,8 @@ def test_lockstep_runs_exactly_as_far_as_the_buffer_and_says_where_it_ends(robot
     status = msg.SimStatus.decode(statuses.recv(timeout=1.0))
     while (payload := statuses.try_recv()) is not None:
         status = msg.SimStatus.decode(payload)
-    assert (status.sample, status.buffer_end, status.health) == (250, 250, Health.OK)
+    assert (status.sample, status.knot, status.buffer_end, status.health) == (
+        250, 2, 250, Health.OK)
     stamps = []
     while (payload := states.try_recv()) is not None:
         stamps.append(msg.JointStates.decode(payload).stamp_ns)

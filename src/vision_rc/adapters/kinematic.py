@@ -175,9 +175,10 @@ class KinematicAdapter:
     """The wire side: one :meth:`step` reads the setpoints, runs the clock, publishes."""
 
     def __init__(self, robot: KinematicRobot, transport: Transport, mode: Mode,
-                 rate_hz: float) -> None:
+                 rate_hz: float, knot_samples: int) -> None:
         self.robot = robot
         self.mode = mode
+        self.knot_samples = knot_samples  # N = T / Ts: ``sim/status.knot`` is sample // N
         self.setpoints = transport.subscribe(msg.ROBOT_SETPOINTS)
         self.pub = {name: transport.publisher(name)
                     for name in (msg.ROBOT_JOINT_STATES, msg.SIM_STATUS)}
@@ -194,8 +195,8 @@ class KinematicAdapter:
     def publish_status(self, message: str = "") -> None:
         r = self.robot
         self.pub[msg.SIM_STATUS].put(msg.SimStatus(
-            r.stamp_ns(), r.sample, 0, r.health, r.underruns, dict(r.refused), message,
-            r.buffer_end).encode())
+            r.stamp_ns(), r.sample, r.sample // self.knot_samples, r.health, r.underruns,
+            dict(r.refused), message, r.buffer_end).encode())
         self._last_status = time.monotonic()
 
     def _advance(self) -> None:
@@ -239,7 +240,7 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event, *,
     model = RobotModel(cfg.urdf, cfg.flange_link)
     home = model.check_q(cfg.home if cfg.home is not None else np.zeros(model.nq), "home")
     robot = robot_type(model, round(cfg.Ts * 1e9), home)
-    adapter = KinematicAdapter(robot, transport, Mode(cfg.mode), rate_hz)
+    adapter = KinematicAdapter(robot, transport, Mode(cfg.mode), rate_hz, cfg.N)
     transport.declare_alive(token)  # after the subscriber: nothing sent to it is lost
     log.info("kinematic adapter ready: %s, Ts = %d ns, joint states every %d samples, "
              "token %s", cfg.mode, robot.Ts_ns, adapter.publish_every, token)

@@ -80,6 +80,7 @@ class Check(StrEnum):
     SAMPLE_PERIOD = "sample period refused"
     GAP = "gap refused"
     RESUME = "resume after underrun"
+    KNOT = "status knot"
     LIVELINESS_END = "liveliness at end"
 
 
@@ -142,14 +143,15 @@ class _Sent:
 class Conformance:
     """One conformance run: :meth:`run` returns the rows of the table."""
 
-    def __init__(self, probe: Probe, model: RobotModel, Ts_ns: int, home: FloatArray | None,
-                 mode: Mode, *, tolerance: float = 0.03, timeout: float = 10.0,
-                 startup_timeout: float = 60.0, token: str = ROBOT_TOKEN,
+    def __init__(self, probe: Probe, model: RobotModel, Ts_ns: int, knot_samples: int,
+                 home: FloatArray | None, mode: Mode, *, tolerance: float = 0.03,
+                 timeout: float = 10.0, startup_timeout: float = 60.0, token: str = ROBOT_TOKEN,
                  joint: int | None = None) -> None:
         self.probe, self.model, self.Ts_ns, self.home, self.mode = probe, model, Ts_ns, home, mode
         self.tolerance, self.timeout, self.startup_timeout = tolerance, timeout, startup_timeout
         self.token = token
         self.Ts = Ts_ns * 1e-9
+        self.N = knot_samples
         lim = model.limits
         self.joint = joint if joint is not None else int(np.argmax(lim.upper - lim.lower))
         self.sent: list[_Sent] = []
@@ -291,9 +293,10 @@ class Conformance:
             except NotReady as exc:
                 done = {r.check for r in self.rows}
                 for check in Check:
-                    if check not in done and check != Check.LIVELINESS_END:
+                    if check not in done and check not in (Check.KNOT, Check.LIVELINESS_END):
                         self._skip(check, f"not run: {exc}")
                 break
+        self.check_knot()
         self.check_liveliness_end()
         return self.rows
 
@@ -503,6 +506,18 @@ class Conformance:
         self._row(Check.RESUME, reached and count >= 1 and err <= self.tolerance, measured,
                   expected)
 
+    def check_knot(self) -> None:
+        with self.probe.cond:
+            statuses = list(self.probe.statuses)
+        wrong = [s for s in statuses if s.knot != s.sample // self.N]
+        expected = f"knot = sample // N (N = {self.N} = T / Ts): the rc paces on it"
+        if not statuses:
+            self._skip(Check.KNOT, "no status", expected)
+            return
+        self._row(Check.KNOT, not wrong, f"{len(statuses)} statuses" + (
+            f", {len(wrong)} wrong (first: sample {wrong[0].sample}, knot {wrong[0].knot})"
+            if wrong else " agree"), expected)
+
     def check_liveliness_end(self) -> None:
         alive = self.token in self.probe.alive.alive()
         lost = self.token in self.probe.alive.lost() or not alive
@@ -576,8 +591,8 @@ def check(argv: Sequence[str]) -> int:
         return 2
     mode = Mode(args.mode or cfg.mode)
     with ZenohTransport(transport_config) as transport:
-        conformance = Conformance(Probe(transport), model, round(cfg.Ts * 1e9), home, mode,
-                                  tolerance=args.tolerance, timeout=args.timeout,
+        conformance = Conformance(Probe(transport), model, round(cfg.Ts * 1e9), cfg.N, home,
+                                  mode, tolerance=args.tolerance, timeout=args.timeout,
                                   startup_timeout=args.startup_timeout, token=args.token,
                                   joint=args.joint)
         rows = conformance.run()
