@@ -67,6 +67,7 @@ class Bench:
         probe.publisher(m.SIM_STATUS).put(m.SimStatus(0, 0, 10**6).encode())
         assert self.loop.open()
         self.loop.begin()
+        self.measured = 0  # the errors of stream knots before this one went out
 
     def _on_chunk(self, payload):
         chunk = m.SetpointChunk.decode(payload)
@@ -78,11 +79,13 @@ class Bench:
         point sent."""
         rc = self.rc
         while not until(rc):
+            for s in range(self.measured, rc.j):  # handed out, not yet measured
+                cycle, via = divmod(s, rc.n)
+                self.errors.put(_error(rc, cycle, via, error_of(cycle, via)))
+            self.measured = rc.j
             assert self.loop.step()
             if history is not None:
                 history.update(rc.sent)
-            cycle, via = divmod(rc.j - 1, rc.n)
-            self.errors.put(_error(rc, cycle, via, error_of(cycle, via)))
 
     def text(self):
         return " ".join(self.texts)

@@ -1,6 +1,6 @@
-"""The cell's services (DESIGN §2): one module per process, each with ``main(argv) -> int``
-(arguments and config) and ``run(launch, transport, stop, ...) -> int`` (the logic, driven
-by any :class:`vision_rc.wire.transport.Transport`).
+"""The cell's services (docs/architecture.md §2): one module per process, each with
+``main(argv) -> int`` (arguments and config) and ``run(launch, transport, stop, ...) -> int``
+(the logic, driven by any :class:`vision_rc.wire.transport.Transport`).
 
 - :mod:`~vision_rc.services.sim`: the simulated robot and camera, scoring truth;
 - :mod:`~vision_rc.services.tracker`: RGB-D frames -> marker poses and via-point errors;

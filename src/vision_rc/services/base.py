@@ -28,7 +28,8 @@ from vision_rc.config.launch import (
     with_cli_overrides,
 )
 from vision_rc.errors import ConfigError, FaultError
-from vision_rc.wire.transport import AliveSet, Publisher, Transport, TransportConfig, ZenohTransport
+from vision_rc.wire.status import Mode
+from vision_rc.wire.transport import AliveSet, Publisher, Transport, ZenohTransport
 
 __all__ = ["ServiceContext", "base_parser", "configure_logging", "serve", "wait_for_consumers"]
 
@@ -58,7 +59,7 @@ def base_parser(service: str, description: str) -> argparse.ArgumentParser:
     parser.add_argument("--T", type=float, help="knot span (s), overrides the file")
     parser.add_argument("--degree", type=int, help="spline degree (3 or 5)")
     parser.add_argument("--kp", type=float, help="learning gain, Kp = kp * I6")
-    parser.add_argument("--mode", choices=("lockstep", "realtime"))
+    parser.add_argument("--mode", choices=tuple(Mode))
     parser.add_argument("--camera-rate", type=float, dest="camera_rate_hz",
                         help="free-running camera rate (Hz, 0 = via-point frames only)")
     parser.add_argument("--lead-in", type=float, dest="lead_in_s",
@@ -157,6 +158,3 @@ def wait_for_consumers(service: str, launch: LaunchFile, transport: Transport,
                              f"{launch.startup_timeout_s:.0f} s")
     return alive
 
-
-def transport_config(launch: LaunchFile) -> TransportConfig:
-    return launch.transport

@@ -46,7 +46,7 @@ import threading
 import time
 from collections import Counter, defaultdict
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -60,7 +60,12 @@ from vision_rc.task.path import Task
 from vision_rc.task.schedule import Schedule
 from vision_rc.transforms import invert, pose_error
 from vision_rc.wire import messages as msg
+from vision_rc.wire.status import Health, Mode
 from vision_rc.wire.transport import Transport
+
+if TYPE_CHECKING:  # pybullet is imported when the cell is made, not here
+    from vision_rc.sim.cell import CameraFaults, Cell
+    from vision_rc.vision.frames import RGBDFrame
 
 __all__ = ["SimService", "desired_task_path", "main", "run"]
 
@@ -86,7 +91,7 @@ def _stride(N: int, target: int = 10) -> int:
 class SimService:
     """The sim's logic between a :class:`Cell` and a transport (no zenoh in here)."""
 
-    def __init__(self, launch: LaunchFile, transport: Transport, cell: Any) -> None:
+    def __init__(self, launch: LaunchFile, transport: Transport, cell: Cell) -> None:
         self.launch = launch
         self.cell = cell
         self.schedule: Schedule = launch.schedule
@@ -104,7 +109,7 @@ class SimService:
         self.pub = {name: transport.publisher(name) for name in names}
         self.refused: Counter[str] = Counter()
         self.underruns = 0
-        self.health = "ok"
+        self.health = Health.OK
         self._span: tuple[int, int, FloatArray, float, float] | None = None
         self._last_truth_sample = -1
         self._info = self._camera_info()
@@ -138,7 +143,7 @@ class SimService:
             msg.SceneEntity("path/desired", "task", "line", loop)))
         self.pub[msg.SCENE].put(scene.encode())
 
-    def _on_frame(self, frame: Any) -> None:
+    def _on_frame(self, frame: RGBDFrame) -> None:
         stamp = int(frame.stamp_ns)
         self.pub[msg.CAMERA_RGB].put(msg.RgbImage(stamp, frame.rgb).encode())
         if frame.depth is not None:
@@ -190,9 +195,9 @@ class SimService:
             self.cell.push_setpoints(start, positions)
         except SetpointError as exc:
             return self._refuse("limits", str(exc))
-        if self.health == "underrun":
+        if self.health == Health.UNDERRUN:
             log.info("setpoints again after %d underrun samples", self.underruns)
-            self.health = "ok"
+            self.health = Health.OK
         return True
 
     def _refuse(self, reason: str, detail: str) -> bool:
@@ -225,14 +230,14 @@ class SimService:
             try:
                 cell.run(target)
             except FaultError as exc:
-                if cell.mode != "realtime":
+                if cell.mode != Mode.REALTIME:
                     raise
                 self.underruns += 1
-                if self.health != "underrun":  # the first of a streak; the rest are counted
+                if self.health != Health.UNDERRUN:  # the first of a streak; the rest counted
                     log.warning("%s", exc)
-                self.health = "underrun"
+                self.health = Health.UNDERRUN
             self.timing["physics"] += clock() - t0
-            if cell.mode == "lockstep" and cell.sample < target:
+            if cell.mode == Mode.LOCKSTEP and cell.sample < target:
                 break  # the buffer ended
         self._events()
 
@@ -300,7 +305,7 @@ class SimService:
         self._span = None
 
 
-def camera_faults(launch: LaunchFile) -> Any:
+def camera_faults(launch: LaunchFile) -> CameraFaults:
     """The cell's :class:`~vision_rc.sim.cell.CameraFaults` from ``[faults]``."""
     from vision_rc.sim.cell import CameraFaults
 
@@ -334,7 +339,7 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event) -> int:
             return 0
         sim.publish_start()
         log.info("sim ready: %s, N = %d, stride %d samples", cfg.mode, cfg.N, sim.stride)
-        realtime = cfg.mode == "realtime"
+        realtime = cfg.mode == Mode.REALTIME
         last_status = time.monotonic()
         while not stop.is_set():
             if cell.buffered_until > cell.sample:

@@ -26,23 +26,33 @@ import logging
 import threading
 import time
 from collections import Counter, OrderedDict
-from collections.abc import Sequence
-from typing import Any
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
+from numpy.typing import NDArray
 
 from vision_rc.config.launch import LaunchFile
-from vision_rc.errors import DecodeError
+from vision_rc.errors import ConfigError, DecodeError
 from vision_rc.services.base import base_parser, serve, wait_for_consumers
 from vision_rc.wire import messages as msg
 from vision_rc.wire.transport import Mailbox, Transport
+
+if TYPE_CHECKING:  # the vision stack (cv2) is imported when a tracker is made, not here
+    from vision_rc.vision.frames import RGBDFrame
+    from vision_rc.vision.tracker import TrackerConfig, TrackResult
 
 __all__ = ["FramePairer", "TrackerService", "injected_outlier", "main", "run"]
 
 log = logging.getLogger(__name__)
 
+RgbPixels = NDArray[np.uint8]  #: (H, W, 3)
+DepthMetres = NDArray[np.float32]  #: (H, W), 0 = no return
+#: a paired frame: (stamp_ns, rgb, depth)
+FramePair = tuple[int, RgbPixels, DepthMetres]
 
-def tracker_config(launch: LaunchFile) -> Any:
+
+def tracker_config(launch: LaunchFile) -> TrackerConfig:
     """The tracker's beliefs, from the files the cell config names."""
     from vision_rc.config.calib import load_transform
     from vision_rc.vision.intrinsics import CameraIntrinsics
@@ -58,7 +68,7 @@ def tracker_config(launch: LaunchFile) -> Any:
 
 
 def injected_outlier(seed: int, share: float, cycle: int, via_index: int
-                     ) -> np.ndarray | None:
+                     ) -> NDArray[np.float64] | None:
     """The wrong error added at ``(cycle, via_index)`` by fault injection, or None.
 
     A function of its arguments only (not of arrival order): half the outliers are a
@@ -85,13 +95,13 @@ def injected_outlier(seed: int, share: float, cycle: int, via_index: int
 class FramePairer:
     """Pairs rgb and depth halves by stamp; routes complete frames to two mailboxes."""
 
-    def __init__(self, is_knot: Any, keep: int = 8) -> None:
+    def __init__(self, is_knot: Callable[[int], bool], keep: int = 8) -> None:
         self._is_knot = is_knot
-        self._halves: OrderedDict[int, dict[str, Any]] = OrderedDict()
+        self._halves: OrderedDict[int, dict[str, RgbPixels | DepthMetres]] = OrderedDict()
         self._lock = threading.Lock()
         self._keep = keep
-        self.knot_frames: Mailbox[tuple[int, Any, Any]] = Mailbox()
-        self.latest: Mailbox[tuple[int, Any, Any]] = Mailbox(1)
+        self.knot_frames: Mailbox[FramePair] = Mailbox()
+        self.latest: Mailbox[FramePair] = Mailbox(1)
         self.refused: Counter[str] = Counter()
         self.wake = threading.Event()
 
@@ -115,7 +125,7 @@ class FramePairer:
         self.refused[reason] += 1
         log.warning("frame refused (%s): %s", reason, exc)
 
-    def _add(self, stamp: int, kind: str, data: Any) -> None:
+    def _add(self, stamp: int, kind: str, data: RgbPixels | DepthMetres) -> None:
         with self._lock:
             entry = self._halves.setdefault(stamp, {})
             if kind in entry:
@@ -128,7 +138,8 @@ class FramePairer:
                     self.refused["unpaired_frame"] += 1
                 return
             del self._halves[stamp]
-        frame = (stamp, entry["rgb"], entry["depth"])
+        frame: FramePair = (stamp, cast(RgbPixels, entry["rgb"]),
+                            cast(DepthMetres, entry["depth"]))
         (self.knot_frames if self._is_knot(stamp) else self.latest).put(frame)
         self.wake.set()
 
@@ -142,6 +153,9 @@ class TrackerService:
         self.launch = launch
         self.schedule = launch.schedule
         config = tracker_config(launch)
+        if config.intrinsics is None:  # tracker_config always reads them
+            raise ConfigError(f"{launch.path}: the tracker needs the camera intrinsics "
+                              "(the cell config's camera_info)")
         self.intrinsics = config.intrinsics
         self.knot_tracker = Tracker(config)
         self.free_tracker = Tracker(config)
@@ -156,7 +170,7 @@ class TrackerService:
         self.seed = launch.seed
         self.injected: list[tuple[int, int]] = []
 
-    def frame(self, stamp: int, rgb: Any, depth: Any) -> Any:
+    def frame(self, stamp: int, rgb: RgbPixels, depth: DepthMetres) -> RGBDFrame:
         from vision_rc.vision.frames import RGBDFrame
 
         tag = self.schedule.via_at_stamp(stamp)
@@ -165,41 +179,43 @@ class TrackerService:
                          intrinsics=self.intrinsics, stamp_ns=stamp, cycle=cycle,
                          via_index=via)
 
-    def measure_knot(self, item: tuple[int, Any, Any]) -> msg.PoseError:
+    def measure_knot(self, item: FramePair) -> msg.PoseError:
         frame = self.frame(*item)
-        via = self._via(frame.via_index, self.vias[frame.via_index], frame.cycle)
+        cycle, via_index = frame.cycle, frame.via_index
+        if cycle is None or via_index is None:
+            raise ValueError(f"frame at {frame.stamp_ns} ns is not at a via-point instant; "
+                             "measure_knot takes the knot frames only")
+        via = self._via(via_index, self.vias[via_index], cycle)
         result = self.knot_tracker.process(frame, via)
         self._publish_pose(result)
         if result.accepted and result.error is not None:
             quality = _quality(result)
             error = result.error
-            wrong = injected_outlier(self.seed, self.outlier_share, frame.cycle,
-                                     frame.via_index)
+            wrong = injected_outlier(self.seed, self.outlier_share, cycle, via_index)
             if wrong is not None:
                 error = error + wrong
-                self.injected.append((frame.cycle, frame.via_index))
-                log.warning("fault injection: outlier at (cycle %d, via %d): %s", frame.cycle,
-                            frame.via_index, np.round(wrong, 4).tolist())
-            out = msg.PoseError(frame.stamp_ns, frame.cycle, frame.via_index, error,
-                                quality, True, "")
+                self.injected.append((cycle, via_index))
+                log.warning("fault injection: outlier at (cycle %d, via %d): %s", cycle,
+                            via_index, np.round(wrong, 4).tolist())
+            out = msg.PoseError(frame.stamp_ns, cycle, via_index, error, quality, True, "")
         else:
             reason = str(result.reason) if result.reason is not None else "no_error"
-            out = msg.PoseError(frame.stamp_ns, frame.cycle, frame.via_index, np.zeros(6),
-                                0.0, False, reason)
+            out = msg.PoseError(frame.stamp_ns, cycle, via_index, np.zeros(6), 0.0, False,
+                                reason)
         self.error_pub.put(out.encode())
         self.measured += 1
         return out
 
-    def measure_free(self, item: tuple[int, Any, Any]) -> None:
+    def measure_free(self, item: FramePair) -> None:
         self._publish_pose(self.free_tracker.process(self.frame(*item)))
 
-    def _publish_pose(self, result: Any) -> None:
+    def _publish_pose(self, result: TrackResult) -> None:
         if result.accepted and result.base_T_marker is not None:
             self.pose_pub.put(msg.PoseStamped(result.stamp_ns, "base",
                                               result.base_T_marker).encode())
 
 
-def _quality(result: Any) -> float:
+def _quality(result: TrackResult) -> float:
     """A [0, 1] figure of merit from the reprojection error (1 = perfect corners)."""
     reproj = float(result.quality.reprojection_px)
     return float(np.clip(1.0 / (1.0 + reproj), 0.0, 1.0)) if np.isfinite(reproj) else 0.0

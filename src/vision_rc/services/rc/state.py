@@ -90,11 +90,11 @@ class StatusReport:
             if events:
                 part[ReportList.EVENTS] = events[:2]
                 events = events[2:]
-            for k in list(report):
-                size = 8 if k == ReportList.FILLED else 40  # [c, v, 6 values] or [c, v]
-                part[k], report[k] = report[k][:size], report[k][size:]
-                if not report[k]:
-                    del report[k]
+            for name in list(report):
+                size = 8 if name == ReportList.FILLED else 40  # [c, v, 6 values] or [c, v]
+                part[name], report[name] = report[name][:size], report[name][size:]
+                if not report[name]:
+                    del report[name]
             out.append(json.dumps(part, separators=(",", ":")))
         return out
 
