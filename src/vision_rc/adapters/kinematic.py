@@ -2,9 +2,10 @@
 
 It implements the robot-adapter contract v1 (docs/robot-adapter.md) with no physics, so
 it is short enough to copy: a team writing the driver of its own robot keeps the wire
-side (:class:`KinematicAdapter`) and replaces the three lines of :class:`KinematicRobot`
-that move the robot (:meth:`~KinematicRobot.apply`, :meth:`~KinematicRobot.measured`) by
-calls to the robot's controller.
+side (:class:`KinematicAdapter`) and the buffer with its refusal rules, and replaces the
+four robot methods of :class:`KinematicRobot` (:meth:`~KinematicRobot.apply`,
+:meth:`~KinematicRobot.hold`, :meth:`~KinematicRobot.measured`,
+:meth:`~KinematicRobot.stamp_ns`) by calls to the robot's controller.
 
 - consumes ``robot/setpoints``: each chunk is checked whole (decode, sample period,
   continuity, the URDF's position and velocity limits; after an underrun it must start
@@ -205,10 +206,11 @@ class KinematicAdapter:
             self.publish_joint_states()
 
     def step(self, timeout: float = 0.01) -> None:
+        """Take the chunks that are in (waiting up to ``timeout`` unless a lockstep buffer
+        is to be run), run the clock, publish."""
         r = self.robot
-        running = (r.buffer_end > r.sample if self.mode == Mode.LOCKSTEP
-                   else self._anchor is not None)
-        payload = self.setpoints.try_recv() if running else self.setpoints.recv(timeout)
+        busy = self.mode == Mode.LOCKSTEP and r.buffer_end > r.sample
+        payload = self.setpoints.try_recv() if busy else self.setpoints.recv(timeout)
         answered = False
         while payload is not None:
             r.accept(payload)
@@ -217,7 +219,7 @@ class KinematicAdapter:
         if self.mode == Mode.LOCKSTEP:
             for _ in range(min(BATCH, r.buffer_end - r.sample)):
                 self._advance()
-            answered = answered or r.buffer_end > r.sample or running
+            answered = answered or busy  # a status after every batch run
         else:
             if self._anchor is None and r.buffer_end > r.sample:
                 self._anchor = (time.monotonic(), r.sample)  # the clock starts
