@@ -24,6 +24,7 @@ from vision_rc.config.paths import DEFAULT_CELL_FILE
 from vision_rc.config.stability import check_kp, load_stability_report
 from vision_rc.config.validate import check_tables, finite_vector, get_field, read_toml, table
 from vision_rc.errors import ConfigError
+from vision_rc.wire.status import Mode
 
 __all__ = [
     "DEFAULT_CELL_FILE",
@@ -149,7 +150,7 @@ def validate_cell_config(cfg: CellConfig, where: str | None = None) -> None:
             "ideal loop. A robot's own bound comes from its recorded cycles: name its saved "
             "stability report in [rc] stability_report "
             "(vision_rc.config.stability.save_stability_report)")
-    if cfg.mode not in {"lockstep", "realtime"}:
+    if cfg.mode not in set(Mode):
         raise ConfigError(f"{w}: [sim] mode must be 'lockstep' or 'realtime', got {cfg.mode!r}")
     if not (math.isfinite(cfg.camera_rate_hz) and 0 <= cfg.camera_rate_hz <= _CAMERA_RATE_MAX_HZ):
         raise ConfigError(f"{w}: [sim] camera_rate_hz = {cfg.camera_rate_hz} must be in "

@@ -52,6 +52,7 @@ from vision_rc.sim.drive import JointDrives, drive_gains
 from vision_rc.sim.robot import write_true_urdf
 from vision_rc.sim.truth import SimTruth, load_sim_truth
 from vision_rc.transforms import invert, transform_from_pos_quat
+from vision_rc.wire.status import Mode
 
 if TYPE_CHECKING:
     from vision_rc.sim.camera import CameraNoise, RGBDFrame
@@ -80,7 +81,7 @@ class Cell:
             raise ShapeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
         self.config = config
         self.mode = config.mode if mode is None else mode
-        if self.mode not in {"lockstep", "realtime"}:
+        if self.mode not in set(Mode):
             raise ConfigError(f"mode must be 'lockstep' or 'realtime', got {self.mode!r}")
         self.truth_config = truth if truth is not None else load_sim_truth(config.sim_truth)
         # a third child for the fault draws: the first two streams stay as they were
@@ -342,7 +343,7 @@ class Cell:
         start = self.sample
         if until_sample < start:
             raise ShapeError(f"until_sample {until_sample} is before the current sample {start}")
-        realtime = self.mode == "realtime"
+        realtime = self.mode == Mode.REALTIME
         if not realtime:
             if until_sample > start and self.buffered_until == start:
                 raise FaultError(f"lockstep: no setpoint for sample {start}; push setpoints "
