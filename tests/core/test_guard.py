@@ -91,3 +91,28 @@ def test_step_detector_is_not_fooled_by_learning() -> None:
             error = e0 * 0.1**cycle  # the RC removes 90 % per cycle
             applied = e0 * 0.1 ** (cycle - 1) * 0.9 if cycle else None
             assert det.observe(cycle, i, error, correction=applied) is None
+
+
+def test_the_persistence_rule_confirms_aligned_jumps_and_names_the_run() -> None:
+    from vision_rc.core.guard import StepPersistence
+
+    rule = StepPersistence(persist=3)
+    jump = np.array([0.01, 0.0, 0.0])
+    assert rule.push(2, 4, jump) is None
+    assert rule.push(2, 5, -jump) is None  # against the run: a new run starts here
+    assert rule.push(2, 6, -jump) is None
+    confirmed = rule.push(2, 7, -1.1 * jump)
+    assert confirmed is not None
+    event, vias = confirmed
+    assert (event.cycle, event.via_index) == (2, 5) and vias == {5, 6, 7}
+    np.testing.assert_allclose(event.step, np.mean([-jump, -jump, -1.1 * jump], axis=0))
+
+
+def test_a_jump_within_the_gate_breaks_the_run() -> None:
+    from vision_rc.core.guard import StepPersistence
+
+    rule = StepPersistence(persist=2)
+    jump = np.array([0.0, 0.02])
+    assert rule.push(0, 0, jump) is None
+    rule.clear()
+    assert rule.push(0, 2, jump) is None
