@@ -246,8 +246,7 @@ class Conformance:
         move = np.tile(base, (len(t), 1))
         move[:, self.joint] += sign * MOVE_RAD * (0.5 - 0.5 * np.cos(2 * np.pi * t))
         prefix = np.tile(base, (self._samples(PREFIX_S), 1))
-        tail = np.tile(move[-1] if fraction < 1 else base, (0 if fraction < 1
-                                                             else self._samples(TAIL_S), 1))
+        tail = np.tile(base, (self._samples(TAIL_S) if fraction == 1 else 0, 1))
         return np.vstack([prefix, move, tail])
 
     def _ramp_to(self, target: FloatArray, duration_s: float) -> FloatArray:
