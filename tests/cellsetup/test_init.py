@@ -98,3 +98,54 @@ def test_an_unknown_subcommand_is_refused_with_the_known_ones(
         capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["inti"]) == 2
     assert "init" in capsys.readouterr().err
+
+
+def _rounded_rectangle_csv(path: Path, n: int = 40, tilt_deg: float = 10.0) -> Path:
+    """A closed 0.3 m x 0.2 m rectangle with 50 mm corner radii in the task yz plane,
+    evenly spaced along its outline, the marker facing the camera turned by ``tilt_deg``
+    about the task z axis."""
+    from scipy.spatial.transform import Rotation
+
+    from vision_rc.task.path import TASK_R_MARKER
+
+    a, b, r = 0.10, 0.05, 0.05  # half sides of the inner rectangle, corner radius
+    pieces: list[tuple[float, object]] = []
+    for k, (cy, cz) in enumerate([(a, b), (-a, b), (-a, -b), (a, -b)]):
+        start = k * np.pi / 2  # the corner's arc, then the straight side after it
+        pieces.append((r * np.pi / 2, lambda u, cy=cy, cz=cz, s0=start: (
+            cy + r * np.cos(s0 + u / r), cz + r * np.sin(s0 + u / r))))
+        side = 2 * (a if k % 2 == 0 else b)
+        ny, nz = -np.sin(start + np.pi / 2), np.cos(start + np.pi / 2)
+        ey, ez = cy + r * np.cos(start + np.pi / 2), cz + r * np.sin(start + np.pi / 2)
+        pieces.append((side, lambda u, ey=ey, ez=ez, ny=ny, nz=nz: (ey + u * ny, ez + u * nz)))
+    total = sum(length for length, _ in pieces)
+    points = []
+    for s in np.arange(n) * total / n:
+        for length, at in pieces:
+            if s <= length:
+                points.append(at(s))  # type: ignore[operator]
+                break
+            s -= length
+    rot = Rotation.from_euler("z", tilt_deg, degrees=True) * Rotation.from_matrix(TASK_R_MARKER)
+    rv = rot.as_rotvec()
+    rows = ["x,y,z,rx,ry,rz"] + [f"0.0,{y:.6f},{z:.6f},{rv[0]:.9f},{rv[1]:.9f},{rv[2]:.9f}"
+                                 for y, z in points]
+    path.write_text("\n".join(rows) + "\n")
+    return path
+
+
+def test_a_path_file_is_placed_copied_and_named_in_the_cell_file(tmp_path: Path) -> None:
+    csv = _rounded_rectangle_csv(tmp_path / "rectangle.csv")
+    done = init_cell(tmp_path / "c", ARM6, "flange", path_file=csv)
+    assert (tmp_path / "c" / "rectangle.csv").read_text() == csv.read_text()
+    assert 'path = "rectangle.csv"' in done.cell_file.read_text()
+    assert "n = 40" in done.cell_file.read_text()
+    assert len(done.placement.vias) == 40
+    assert max(v.view_angle_deg for v in done.placement.vias) > 9.0  # the tilt is seen
+
+
+def test_a_path_file_with_the_wrong_header_is_refused(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.csv"
+    bad.write_text("q1,q2,q3,q4,q5,q6\n" + "0,0,0,0,0,0\n" * 8)
+    with pytest.raises(ConfigError, match="x,y,z,rx,ry,rz"):
+        init_cell(tmp_path / "c", ARM6, "flange", path_file=bad)

@@ -67,8 +67,9 @@ class PlacementOptions:
     camera_distance_m: float = 1.25
     #: marker distances the tracker's accuracy table covers (benchmarks/RESULTS.md)
     distance_range_m: tuple[float, float] = (1.0, 1.5)
-    #: largest angle between the marker normal and the line of sight to the camera
-    max_view_angle_deg: float = 20.0
+    #: largest angle between the marker normal and the line of sight to the camera: the
+    #: tilts the tracker's accuracy table covers (0-45 deg, benchmarks/RESULTS.md)
+    max_view_angle_deg: float = 45.0
     #: the marker's corners at least this far inside the image
     image_margin_px: float = 20.0
     #: the marker this far out along the tool axis (the checkout's bracket: 30 mm)
