@@ -9,8 +9,9 @@ profile: the colour stream's intrinsics, the depth sensor's depth scale
 with the SDK's ``rs.align(rs.stream.color)``, then scaled to metres (float32, 0 = no
 return), so depth pixel ``(v, u)`` is the range at colour pixel ``(v, u)``.
 
-One frame per colour frame: a frameset whose colour frame was already given out (the
-pipeline's syncer repeats one while it waits for the other stream) is skipped, and so is
+One frame per colour frame: a frameset whose colour frame is not newer than the last one
+given out (the pipeline's syncer repeats one while it waits for the other stream) is
+skipped, and so is
 one whose depth is more than half a frame period from its colour (counted in
 ``unpaired``). A frame's device stamp is its colour timestamp (ms on the device's
 clock: the hardware clock, or the SDK's global time when the device has it).
@@ -94,13 +95,20 @@ class RealSenseSource:
         self._where = where
         self._pipeline = rs.pipeline()
         try:
+            playback = None
             if self._file is not None:
                 # frame by frame from the first: the playback device the pipeline will
-                # start is resolved first and told not to run in real time (set after
-                # start, the first frames could already be gone)
+                # start is resolved first, told not to run in real time, and paused until
+                # the pipeline has started all its sensors (a playback reads as soon as
+                # one sensor starts, and a frame of a sensor not yet started is lost --
+                # the pipeline then never gets the first frameset)
                 resolved = config.resolve(rs.pipeline_wrapper(self._pipeline))
-                resolved.get_device().as_playback().set_real_time(False)
+                playback = resolved.get_device().as_playback()
+                playback.set_real_time(False)
+                playback.pause()
             profile = self._pipeline.start(config)
+            if playback is not None:
+                profile.get_device().as_playback().resume()
         except RuntimeError as exc:
             raise ConfigError(f"{where}: the RealSense pipeline does not start ({exc}); "
                               "expected a connected camera with depth and colour streams, "
@@ -164,7 +172,7 @@ class RealSenseSource:
 
     def frames(self) -> Iterator[CameraFrame]:
         half_period_ms = 500.0 / self.color_fps if self.color_fps > 0 else 1e9
-        last_color = None
+        last_color_ms: float | None = None
         waited_ms, wait_ms = 0, 100
         limit_ms = FILE_WAIT_MS if self._file is not None else 1000 * LIVE_TIMEOUT_S
         while not self._closed:
@@ -185,13 +193,13 @@ class RealSenseSource:
             if not color or not depth:
                 self.unpaired += 1
                 continue
-            key = (color.get_frame_number(), color.get_timestamp())
-            if key == last_color:
-                continue
+            color_ms = float(color.get_timestamp())
+            if last_color_ms is not None and color_ms <= last_color_ms:
+                continue  # given out already (the syncer repeats it while it waits)
             if abs(depth.get_timestamp() - color.get_timestamp()) > half_period_ms:
                 self.unpaired += 1
                 continue
-            last_color = key
+            last_color_ms = color_ms
             z16 = np.asanyarray(depth.get_data())
             depth_m = (z16.astype(np.float32) * np.float32(self.depth_scale_m))
             yield CameraFrame(self._rgb(color), depth_m, self.intrinsics,
