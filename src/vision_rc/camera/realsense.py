@@ -123,8 +123,6 @@ class RealSenseSource:
         rs = self._rs
         device = profile.get_device()
         self._playback = device.as_playback() if self._file is not None else None
-        if self._playback is not None:
-            self._playback.set_real_time(False)
         kinds = {s.stream_type() for s in profile.get_streams()}
         if not {rs.stream.depth, rs.stream.color} <= kinds:
             raise ConfigError(f"{self._where}: streams {sorted(str(k) for k in kinds)}; "
@@ -168,7 +166,9 @@ class RealSenseSource:
     def _rgb(self, color: Any) -> np.ndarray:
         pixels = np.asanyarray(color.get_data())
         code = _TO_RGB.get(self.color_format)
-        return np.ascontiguousarray(pixels if code is None else cv2.cvtColor(pixels, code))
+        # a copy: the SDK's frame goes back to its pool (a live camera drops frames while
+        # its pool is held)
+        return np.array(pixels if code is None else cv2.cvtColor(pixels, code), copy=True)
 
     def frames(self) -> Iterator[CameraFrame]:
         half_period_ms = 500.0 / self.color_fps if self.color_fps > 0 else 1e9
