@@ -1,8 +1,10 @@
 """``vision-rc run``: one in-process RC run on the simulated cell (paper Scenario A).
 
-``vision-rc run --space joint --cycles K [--seed S] [--summary PATH]``: the Fig. 15 path
-(:mod:`vision_rc.task.path`) asked in the base frame through the nominal calibration,
-mapped to joint via-points by IK on the nominal model, interpolated by the core's
+``vision-rc run --space joint --cycles K [--seed S] [--summary PATH]``: the cell's path
+(``[scenario] path``: the Fig. 15 curve or a task-frame path file,
+:mod:`vision_rc.task.path`) asked in the base frame through the nominal calibration,
+mapped to joint via-points by IK on the nominal model -- or a joint-space path file's
+rows taken as they are -- interpolated by the core's
 periodic B-spline; the core's :class:`~vision_rc.core.bspline.BSplineGenerator` streams
 the reference at ``Ts`` into the cell, and :class:`~vision_rc.core.rc.BSplineRC` learns
 from the encoders read at the knot instants (errors keyed by ``(cycle, via index)``).
@@ -44,7 +46,13 @@ from vision_rc.core.bspline import BSplineGenerator, sample_periodic
 from vision_rc.core.rc import BSplineRC, stability_report
 from vision_rc.errors import ConfigError, VisionRCError
 from vision_rc.kinematics import RobotModel, solve_path
-from vision_rc.task.path import base_targets, fig15_via_points, flange_targets
+from vision_rc.task.path import (
+    PathSpace,
+    base_targets,
+    flange_targets,
+    load_path_file,
+    task_via_points,
+)
 from vision_rc.task.schedule import Schedule
 
 __all__ = ["JointRunResult", "joint_via_points", "main", "run_joint"]
@@ -53,14 +61,24 @@ FloatArray = NDArray[np.float64]
 
 
 def joint_via_points(config: CellConfig, n: int, robot: RobotModel | None = None) -> FloatArray:
-    """``(n, nq)`` joint via-points of the Fig. 15 path by IK on the nominal model.
+    """``(n, nq)`` joint via-points of the cell's path.
 
-    Targets: ``base_T_camera(nominal) @ camera_T_task @ via_task @ inv(flange_T_marker)``,
+    A joint-space path file gives them row by row (one angle per joint, within the joint
+    limits). Otherwise (Fig. 15 or a task-frame file) by IK on the nominal model of the
+    targets ``base_T_camera(nominal) @ camera_T_task @ via_task @ inv(flange_T_marker)``,
     solved in path order from the home configuration; consecutive via-points may not
     differ by more than half of what the velocity limits allow in one knot span.
     """
     model = robot or RobotModel(config.urdf, config.flange_link)
-    vias_task = fig15_via_points(n)
+    if config.path_file is not None:
+        path = load_path_file(config.path_file, degree=config.degree)
+        if path.n != n:
+            raise ConfigError(f"{config.path_file}: {path.n} via-points, but n = {n} is "
+                              f"asked; with a path file n comes from the file (drop --n or "
+                              f"give --n {path.n})")
+        if path.space is PathSpace.JOINT:
+            return _joint_rows(path.rows, path.path, path.lines, model)
+    vias_task = task_via_points(config.path_file, n, degree=config.degree)
     base_T_camera = load_transform(config.base_T_camera, "base", "camera")
     camera_T_task = load_transform(config.camera_T_task, "camera", "task")
     flange_T_marker = load_transform(config.flange_T_marker, "flange", "marker")
@@ -69,6 +87,23 @@ def joint_via_points(config: CellConfig, n: int, robot: RobotModel | None = None
     home = config.home if config.home is not None else np.zeros(model.nq)
     step = 0.5 * model.limits.velocity * config.T
     return solve_path(model, targets, home, posture=home, max_joint_step_rad=step)
+
+
+def _joint_rows(rows: FloatArray, where: Path, lines: tuple[int, ...],
+                model: RobotModel) -> FloatArray:
+    """A joint-space path file's rows, checked against the robot (joint count, limits)."""
+    if rows.shape[1] != model.nq:
+        raise ConfigError(f"{where}: {rows.shape[1]} joint columns (q1..q{rows.shape[1]}), but "
+                          f"{model.urdf.name} has {model.nq} joints "
+                          f"({', '.join(model.joint_names)}); give q1..q{model.nq}")
+    lo, hi = model.limits.lower, model.limits.upper
+    bad = np.argwhere((rows < lo) | (rows > hi))
+    if bad.size:
+        i, j = (int(x) for x in bad[0])
+        raise ConfigError(f"{where} line {lines[i]} (via-point {i}): q{j + 1} = "
+                          f"{rows[i, j]:g} rad is outside the limits of joint "
+                          f"{model.joint_names[j]!r}, [{lo[j]:g}, {hi[j]:g}] rad")
+    return np.array(rows, dtype=float)
 
 
 @dataclass
@@ -237,9 +272,14 @@ def predicted_contraction(result: JointRunResult, degree: int, r: int, kp: float
 
 def summary(result: JointRunResult, config: CellConfig, seed: int, kp: float,
             degree: int, n: int) -> dict[str, Any]:
-    """``summary.json`` of a joint-space run (docs/architecture.md §7)."""
-    return {"scenario": "joint", "space": "joint", "degree": degree, "n": n, "T": config.T,
-            "Ts": config.Ts, "kp": kp, "seed": seed, "cycles": result.table()}
+    """``summary.json`` of a joint-space run (docs/architecture.md §7); a run on a path
+    file also names the file (``"path"``)."""
+    out: dict[str, Any] = {"scenario": "joint", "space": "joint", "degree": degree, "n": n,
+                           "T": config.T, "Ts": config.Ts, "kp": kp, "seed": seed}
+    if config.path_file is not None:
+        out["path"] = config.path_file.name
+    out["cycles"] = result.table()
+    return out
 
 
 def _format_row(row: dict[str, Any]) -> str:
@@ -287,7 +327,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         degree = config.degree if args.degree is None else args.degree
         n = config.n if args.n is None else args.n
         if not args.quiet:
-            print(f"joint-space RC on {config.urdf.name}: n = {n}, T = {config.T} s, "
+            where = "" if config.path_file is None else f", path {config.path_file.name}"
+            print(f"joint-space RC on {config.urdf.name}{where}: n = {n}, T = {config.T} s, "
                   f"Ts = {config.Ts} s, degree {degree}, kp = {kp}, "
                   f"learning {'off' if args.no_learning else 'on'}, seed {args.seed}")
             print(_HEADER)

@@ -8,6 +8,13 @@ otherwise fall back to a default silently), a knot span that is not a whole numb
 controller periods, and a learning gain outside the nominal stable range ``0 < kp < 2``
 (eq. 19 with the ideal loop ``H G = 1``); a gain for a particular robot is checked
 against its recorded stability report (:mod:`vision_rc.config.stability`).
+
+``[scenario] path`` is ``"fig15"`` (the built-in curve, the default) or a path file
+(``"<file>.csv"``, relative to the cell file; :func:`vision_rc.task.path.load_path_file`
+says what it holds and what it refuses). With a file, ``n`` comes from the file: an ``n``
+in the cell file (or a launch file's override) that disagrees is refused. ``[scenario]
+space`` (optional, ``"workspace"`` or ``"joint"``) states which kind of path the file
+must be.
 """
 
 from __future__ import annotations
@@ -24,6 +31,7 @@ from vision_rc.config.paths import DEFAULT_CELL_FILE
 from vision_rc.config.stability import check_kp, load_stability_report
 from vision_rc.config.validate import check_tables, finite_vector, get_field, read_toml, table
 from vision_rc.errors import ConfigError
+from vision_rc.task.path import FIG15, PathSpace, load_path_file
 from vision_rc.wire.status import Mode
 
 __all__ = [
@@ -78,6 +86,8 @@ class CellConfig:
     #: a recorded stability report of this robot (``[rc] stability_report``); when set,
     #: ``kp`` must be inside the bound it measured
     stability_report: Path | None = None
+    #: the via-points from a file (``[scenario] path``); None = the Fig. 15 curve
+    path_file: Path | None = None
 
     @property
     def N(self) -> int:
@@ -90,7 +100,7 @@ class CellConfig:
 _CELL_FIELDS: dict[str, tuple[str, ...]] = {
     "robot": ("flange_link", "home", "urdf"),
     "timing": ("Ts",),
-    "scenario": ("T", "n"),
+    "scenario": ("T", "n", "path", "space"),
     "rc": ("degree", "kp", "r", "stability_report"),
     "sim": ("camera_rate_hz", "encoder", "mode"),
     "sim.encoder": ("noise_rad", "resolution_rad"),
@@ -134,6 +144,12 @@ def validate_cell_config(cfg: CellConfig, where: str | None = None) -> None:
     if isinstance(cfg.degree, bool) or not isinstance(cfg.degree, int) \
             or cfg.degree < 1 or cfg.degree % 2 == 0:
         raise ConfigError(f"{w}: [rc] degree must be odd (1, 3, 5, ...), got {cfg.degree!r}")
+    if cfg.path_file is not None:
+        path = load_path_file(cfg.path_file, degree=cfg.degree)
+        if path.n != cfg.n:
+            raise ConfigError(f"{w}: [scenario] n = {cfg.n!r} but the path file "
+                              f"{cfg.path_file} holds {path.n} via-points; with a path file n "
+                              f"comes from the file (n = {path.n}, or leave n out)")
     if isinstance(cfg.n, bool) or not isinstance(cfg.n, int) or cfg.n < cfg.degree + 1:
         raise ConfigError(f"{w}: [scenario] n = {cfg.n!r} via-points is too few for degree "
                           f"{cfg.degree}; need an integer n >= {cfg.degree + 1}")
@@ -176,6 +192,38 @@ def validate_cell_config(cfg: CellConfig, where: str | None = None) -> None:
         check_kp(cfg.kp, recorded.report, f"{w} [rc] kp (against {cfg.stability_report})")
 
 
+def _scenario_path(scenario: dict[str, object], base: Path, degree: int,
+                   where: str) -> tuple[Path | None, int]:
+    """``[scenario] path`` (None = Fig. 15) and ``n`` (from the file when one is named)."""
+    w = f"{where} [scenario]"
+    name = get_field(scenario, "path", str, w, FIG15)
+    space_raw = get_field(scenario, "space", str, w, None)
+    if space_raw is not None and space_raw not in set(PathSpace):
+        raise ConfigError(f"{w}: space = {space_raw!r}; expected "
+                          f"{' or '.join(repr(str(s)) for s in PathSpace)}")
+    n_raw = get_field(scenario, "n", int, w, None)
+    if name == FIG15:
+        if space_raw == PathSpace.JOINT:
+            raise ConfigError(f"{w}: space = 'joint' needs a joint-space path file (path = "
+                              "\"<file>.csv\" with a header q1,...,qN); fig15 is a task-frame "
+                              "curve")
+        return None, 60 if n_raw is None else n_raw
+    if not name.lower().endswith(".csv"):
+        raise ConfigError(f"{w}: path = {name!r}; expected \"{FIG15}\" (the built-in curve) "
+                          "or a path file \"<file>.csv\" relative to the cell file")
+    file = Path(name) if Path(name).is_absolute() else base / name
+    try:
+        path = load_path_file(file, degree=degree if isinstance(degree, int) else 3,
+                              space=space_raw)
+    except ConfigError as exc:
+        raise ConfigError(f"{w} path: {exc}") from None
+    if n_raw is not None and n_raw != path.n:
+        raise ConfigError(f"{w}: n = {n_raw} but the path file {file} holds {path.n} "
+                          f"via-points; with a path file n comes from the file (set n = "
+                          f"{path.n} or leave n out)")
+    return file, path.n
+
+
 def load_cell_config(path: str | Path = DEFAULT_CELL_FILE) -> CellConfig:
     """Load and validate a cell TOML file (checks: :func:`validate_cell_config`)."""
     p = Path(path).resolve()
@@ -195,8 +243,8 @@ def load_cell_config(path: str | Path = DEFAULT_CELL_FILE) -> CellConfig:
         home = finite_vector(home_raw, len(home_raw), f"{where} [robot]", "home")
     Ts = float(get_field(timing, "Ts", (int, float), f"{where} [timing]", 0.001))
     T = float(get_field(scenario, "T", (int, float), f"{where} [scenario]", 0.5))
-    n = get_field(scenario, "n", int, f"{where} [scenario]", 60)
     degree = get_field(rc, "degree", int, f"{where} [rc]", 3)
+    path_file, n = _scenario_path(scenario, base, degree, where)
     kp = float(get_field(rc, "kp", (int, float), f"{where} [rc]", 1.0))
     r = get_field(rc, "r", int, f"{where} [rc]", 4)
     mode = get_field(sim, "mode", str, f"{where} [sim]", "lockstep")
@@ -228,6 +276,7 @@ def load_cell_config(path: str | Path = DEFAULT_CELL_FILE) -> CellConfig:
         marker=file("marker", "marker.yaml"),
         sim_truth=file("sim_truth", "sim_truth.yaml"),
         stability_report=report_path,
+        path_file=path_file,
     )
     validate_cell_config(cfg, where)
     return cfg

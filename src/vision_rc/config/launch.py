@@ -169,10 +169,13 @@ class LaunchFile:
         return Schedule(cfg.n, cfg.N, cfg.degree, lead, round(cfg.Ts * 1e9), warm)
 
     def task(self) -> Task:
-        from vision_rc.task.path import base_targets, fig15_via_points
+        """The via-points of the run: the cell file's ``[scenario] path`` (the Fig. 15 curve
+        or a task-frame path file) times ``[scenario] scale``, through the nominal
+        calibration."""
+        from vision_rc.task.path import base_targets, task_via_points
 
         cfg = self.cell_config
-        vias = fig15_via_points(cfg.n, self.scale)
+        vias = task_via_points(cfg.path_file, cfg.n, self.scale, degree=cfg.degree, r=cfg.r)
         base_T_camera = load_transform(cfg.base_T_camera, "base", "camera")
         camera_T_task = load_transform(cfg.camera_T_task, "camera", "task")
         flange_T_marker = load_transform(cfg.flange_T_marker, "flange", "marker")
@@ -182,8 +185,11 @@ class LaunchFile:
 
     def summary_header(self) -> dict[str, Any]:
         cfg = self.cell_config
-        return {"scenario": self.scenario, "space": "workspace", "degree": cfg.degree,
-                "n": cfg.n, "T": cfg.T, "Ts": cfg.Ts, "kp": cfg.kp, "seed": self.seed}
+        header = {"scenario": self.scenario, "space": "workspace", "degree": cfg.degree,
+                  "n": cfg.n, "T": cfg.T, "Ts": cfg.Ts, "kp": cfg.kp, "seed": self.seed}
+        if cfg.path_file is not None:  # the Fig. 15 run's header (and summary) is unchanged
+            header["path"] = cfg.path_file.name
+        return header
 
     def with_overrides(self, overrides: Mapping[str, Any]) -> LaunchFile:
         """This launch file with ``overrides`` applied, validated as if the file held them.
@@ -254,6 +260,15 @@ def _check_cell(cfg: CellConfig, where: str) -> None:
         raise ConfigError(f"{where}: n = {cfg.n} via-points is too few for r = {cfg.r} and "
                           f"degree {cfg.degree}; the rc needs n > r + m + 1 = {cfg.r + m + 1} "
                           "to send setpoints ahead of the errors it waits for")
+    if cfg.path_file is not None:
+        from vision_rc.task.path import PathSpace, load_path_file
+
+        path = load_path_file(cfg.path_file, degree=cfg.degree, r=cfg.r)
+        if path.space is not PathSpace.WORKSPACE:
+            raise ConfigError(f"{where}: the cell's path {cfg.path_file} is a joint-space path "
+                              f"(header {','.join(path.header)}); the workspace cell needs "
+                              "task-frame via-points (header x,y,z,rx,ry,rz) -- run a "
+                              "joint-space path with `vision-rc run --space joint`")
 
 
 #: every table and field a launch file may hold (anything else is refused: a typo such as
