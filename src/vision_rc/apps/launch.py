@@ -50,6 +50,7 @@ from vision_rc.config.launch import (
 )
 from vision_rc.errors import ConfigError, DecodeError
 from vision_rc.wire import messages as msg
+from vision_rc.wire.status import Mode
 from vision_rc.wire.transport import ZenohTransport
 
 __all__ = ["Child", "main"]
@@ -365,7 +366,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--T", type=float)
     parser.add_argument("--kp", type=float)
     parser.add_argument("--degree", type=int)
-    parser.add_argument("--mode", choices=("lockstep", "realtime"))
+    parser.add_argument("--mode", choices=tuple(Mode))
     parser.add_argument("--camera-rate", type=float, dest="camera_rate_hz")
     parser.add_argument("--remote", nargs="+", default=[], metavar="SERVICE",
                         choices=("sim", "tracker", "rc"),
