@@ -21,7 +21,9 @@ what the velocity limits allow in one knot span apart) and scored by the worst
 via-point's conditioning and joint-limit margin; the first of them whose every
 via-point is also seen (:func:`view_checks`: in the image, facing the camera, at a
 distance the tracker's accuracy table covers, no link of the robot on the line of
-sight) is the placement.
+sight) is the placement. If none is seen because the robot hides the marker (a flange
+link whose shape reaches past its frame), the search runs again with the marker on a
+longer bracket (``larger_marker_offsets_m``).
 
 Measures: ``conditioning`` is the inverse condition number of the flange Jacobian with
 its rotation rows scaled by ``length_scale_m`` (1 isotropic, 0 singular);
@@ -31,6 +33,7 @@ share of half the joint's range.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -72,8 +75,10 @@ class PlacementOptions:
     max_view_angle_deg: float = 45.0
     #: the marker's corners at least this far inside the image
     image_margin_px: float = 20.0
-    #: the marker this far out along the tool axis (the checkout's bracket: 30 mm)
+    #: the marker this far out along the tool axis (the checkout's bracket: 30 mm) ...
     marker_offset_m: float = 0.03
+    #: ... or, when the robot hides it, on a longer bracket (tried in this order)
+    larger_marker_offsets_m: tuple[float, ...] = (0.06, 0.10, 0.15)
     #: largest angle between the tool axis and the marker normal
     max_tool_tilt_deg: float = 50.0
     #: every via-point: every joint at least this far from its limits
@@ -306,7 +311,8 @@ def _path_score(robot: RobotModel, q_path: FloatArray, options: PlacementOptions
 
 def view_checks(robot: RobotModel, q_path: FloatArray, base_T_marker: FloatArray,
                 base_T_camera: FloatArray, intrinsics: CameraIntrinsics, marker_side_m: float,
-                options: PlacementOptions, *, occlusion: bool = True) -> tuple[ViaCheck, ...]:
+                options: PlacementOptions, *, occlusion: bool = True,
+                occluder: _Occluder | None = None) -> tuple[ViaCheck, ...]:
     """Per via-point: joint margins, conditioning and how the camera sees the marker.
 
     ``base_T_marker`` are where the marker is at each via-point, ``base_T_camera`` the
@@ -320,7 +326,13 @@ def view_checks(robot: RobotModel, q_path: FloatArray, base_T_marker: FloatArray
                         [0, 0, 0, 1]], dtype=float)
     blocked: list[str | None] = [None] * len(q_path)
     if occlusion:
-        blocked = _occlusion(robot, q_path, base_T_marker, base_T_camera, corners)
+        own = occluder is None
+        rays = _Occluder(robot) if occluder is None else occluder
+        try:
+            blocked = rays.blocked(q_path, base_T_marker, base_T_camera, corners)
+        finally:
+            if own:
+                rays.close()
     out = []
     for i, q in enumerate(q_path):
         camera_T_marker = camera_T_base @ base_T_marker[i]
@@ -347,32 +359,51 @@ def view_checks(robot: RobotModel, q_path: FloatArray, base_T_marker: FloatArray
     return tuple(out)
 
 
-def _occlusion(robot: RobotModel, q_path: FloatArray, base_T_marker: FloatArray,
-               base_T_camera: FloatArray, points: FloatArray) -> list[str | None]:
-    import tempfile
+class _Occluder:
+    """The robot's visual shapes in a PyBullet DIRECT client, for line-of-sight rays."""
 
-    import pybullet as pb
+    def __init__(self, robot: RobotModel) -> None:
+        import tempfile
 
-    from vision_rc.cellsetup.urdf import visuals_as_collision
+        import pybullet as pb
 
-    tmp = tempfile.TemporaryDirectory(prefix="vrc_view_")
-    client = pb.connect(pb.DIRECT)
-    try:
-        seen = visuals_as_collision(robot.urdf, Path(tmp.name) / "visuals.urdf")
-        body = pb.loadURDF(str(seen), useFixedBase=True, physicsClientId=client)
-        if body < 0:
-            raise ConfigError(f"PyBullet could not load {robot.urdf}")
+        from vision_rc.cellsetup.urdf import visuals_as_collision
+
+        self._pb = pb
+        self._tmp = tempfile.TemporaryDirectory(prefix="vrc_view_")
+        self._client = pb.connect(pb.DIRECT)
+        try:
+            seen = visuals_as_collision(robot.urdf, Path(self._tmp.name) / "visuals.urdf")
+            body = pb.loadURDF(str(seen), useFixedBase=True, physicsClientId=self._client)
+            if body < 0:
+                raise ConfigError(f"PyBullet could not load {robot.urdf}")
+        except BaseException:
+            self.close()
+            raise
+        self._body = body
         index: dict[str, int] = {}
-        names: dict[int, str] = {-1: "base"}
-        for j in range(pb.getNumJoints(body, physicsClientId=client)):
-            info = pb.getJointInfo(body, j, physicsClientId=client)
+        self._names: dict[int, str] = {-1: "base"}
+        for j in range(pb.getNumJoints(body, physicsClientId=self._client)):
+            info = pb.getJointInfo(body, j, physicsClientId=self._client)
             index[info[1].decode()] = j
-            names[j] = info[12].decode()
-        joints = [index[n] for n in robot.joint_names]
+            self._names[j] = info[12].decode()
+        self._joints = [index[n] for n in robot.joint_names]
+
+    def close(self) -> None:
+        if self._client >= 0:
+            self._pb.disconnect(physicsClientId=self._client)
+            self._client = -1
+        self._tmp.cleanup()
+
+    def blocked(self, q_path: FloatArray, base_T_marker: FloatArray,
+                base_T_camera: FloatArray, points: FloatArray) -> list[str | None]:
+        """Per row of ``q_path``: the first link hit on a ray from the camera to one of
+        ``points`` (marker frame, homogeneous), None if every ray is clear."""
+        pb, client, body = self._pb, self._client, self._body
         origin = base_T_camera[:3, 3]
         out: list[str | None] = []
         for i, q in enumerate(q_path):
-            for j, qj in zip(joints, q, strict=True):
+            for j, qj in zip(self._joints, q, strict=True):
                 pb.resetJointState(body, j, float(qj), physicsClientId=client)
             targets = (base_T_marker[i] @ points.T).T[:, :3]
             # stop each ray 2 mm short of the marker so its own plane does not count
@@ -381,11 +412,8 @@ def _occlusion(robot: RobotModel, q_path: FloatArray, base_T_marker: FloatArray,
             hits = pb.rayTestBatch([origin.tolist()] * len(ends), [e.tolist() for e in ends],
                                    physicsClientId=client)
             hit = next((h for h in hits if h[0] == body), None)
-            out.append(None if hit is None else names.get(hit[1], str(hit[1])))
+            out.append(None if hit is None else self._names.get(hit[1], str(hit[1])))
         return out
-    finally:
-        pb.disconnect(physicsClientId=client)
-        tmp.cleanup()
 
 
 def place_cell(robot: RobotModel, task_T_marker: FloatArray, intrinsics: CameraIntrinsics,
@@ -415,6 +443,34 @@ def place_cell(robot: RobotModel, task_T_marker: FloatArray, intrinsics: CameraI
         if not robot.within_limits(home):
             raise ConfigError(f"home {home.tolist()} is outside the joint limits "
                               f"[{robot.limits.lower.tolist()}, {robot.limits.upper.tolist()}]")
+    reasons: dict[str, int] = {}
+    tried = 0
+    occluder = _Occluder(robot)
+    try:
+        for offset in (opts.marker_offset_m, *[o for o in opts.larger_marker_offsets_m
+                                               if o > opts.marker_offset_m]):
+            attempt = dataclasses.replace(opts, marker_offset_m=offset)
+            found = _search(robot, vias, intrinsics, marker_side_m, home, attempt, error_inv,
+                            occluder, reasons)
+            if isinstance(found, Placement):
+                return dataclasses.replace(found, tried=tried + found.tried)
+            tried += found
+            if not any("between the camera and the marker" in k for k in reasons):
+                break  # a longer bracket helps only a marker hidden by the robot
+    finally:
+        occluder.close()
+    summary = "; ".join(f"{k} ({v})" for k, v in sorted(reasons.items(), key=lambda kv: -kv[1]))
+    raise ConfigError(f"{Path(robot.urdf).name}: no placement among {tried} candidates "
+                      f"solved along the path: {summary or 'none to try'}"
+                      + ("; try another --home or none" if home is not None else ""))
+
+
+def _search(robot: RobotModel, vias: FloatArray, intrinsics: CameraIntrinsics,
+            marker_side_m: float, home: FloatArray | None, opts: PlacementOptions,
+            error_inv: FloatArray, occluder: _Occluder, reasons: dict[str, int]
+            ) -> Placement | int:
+    """One search at ``opts.marker_offset_m``: the placement, or how many candidates
+    were solved (``reasons`` counts why each failed)."""
     rng = np.random.default_rng(opts.seed)
     a_f = tool_axis(robot, home)
     z_min = float(vias[:, 2, 3].min())
@@ -437,7 +493,6 @@ def place_cell(robot: RobotModel, task_T_marker: FloatArray, intrinsics: CameraI
     candidates.sort(key=lambda c: -c.quick)
     step = 0.5 * robot.limits.velocity * opts.T_s
     ranked: list[tuple[float, _Candidate, FloatArray, FloatArray]] = []
-    reasons: dict[str, int] = {}
     tried = 0
     for c in candidates[:opts.candidates]:
         tried += 1
@@ -463,7 +518,7 @@ def place_cell(robot: RobotModel, task_T_marker: FloatArray, intrinsics: CameraI
     for score, c, q_path, base_T_camera in ranked:
         base_T_marker = base_targets(vias, base_T_camera, camera_T_task)
         checks = view_checks(robot, q_path, base_T_marker, base_T_camera @ error_inv,
-                             intrinsics, marker_side_m, opts)
+                             intrinsics, marker_side_m, opts, occluder=occluder)
         bad = [p for v in checks for p in v.problems(opts)]
         if bad:
             reasons[f"not seen: {bad[0]}"] = reasons.get(f"not seen: {bad[0]}", 0) + 1
@@ -475,7 +530,4 @@ def place_cell(robot: RobotModel, task_T_marker: FloatArray, intrinsics: CameraI
                          flange_T_marker=c.flange_T_marker,
                          home=seed.copy(), q_path=q_path, vias=checks,
                          tool_tilt_deg=c.tilt_deg, score=score, tried=tried)
-    summary = "; ".join(f"{k} ({v})" for k, v in sorted(reasons.items(), key=lambda kv: -kv[1]))
-    raise ConfigError(f"{Path(robot.urdf).name}: no placement among {tried} candidates "
-                      f"solved along the path: {summary or 'none to try'}"
-                      + ("; try another --home or none" if home is not None else ""))
+    return tried
