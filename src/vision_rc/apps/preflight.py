@@ -9,7 +9,7 @@ starts, not found one service at a time. :func:`check_launch_file` does the same
 launch file (``services/cell.toml``) with its overrides applied.
 
 :func:`check_kp` (from :mod:`vision_rc.config.stability`) checks a learning gain against a robot's
-recorded loop: the :func:`~vision_rc.core.rc.stability_report` of two or more cycles run
+recorded loop: the :func:`~vision_rc.core.stability.stability_report` of two or more cycles run
 on it. Without one the cell file only knows the nominal range ``0 < kp < 2`` (an ideal
 loop ``H G = 1``); a new robot's lag or resonance lowers the bound, and only its
 recorded cycles say by how much.

@@ -43,7 +43,8 @@ from numpy.typing import NDArray
 from vision_rc.config.calib import load_transform
 from vision_rc.config.cell import DEFAULT_CELL_FILE, CellConfig, load_cell_config
 from vision_rc.core.bspline import BSplineGenerator, sample_periodic
-from vision_rc.core.rc import BSplineRC, stability_report
+from vision_rc.core.rc import BSplineRC
+from vision_rc.core.stability import stability_report
 from vision_rc.errors import ConfigError, VisionRCError
 from vision_rc.kinematics import RobotModel, solve_path
 from vision_rc.task.path import (
@@ -238,7 +239,7 @@ def _row(j: int, vias: FloatArray, meas: FloatArray, true: FloatArray,
 def predicted_contraction(result: JointRunResult, degree: int, r: int, kp: float,
                           fit_cycles: tuple[int, int] = (1, 2),
                           predict: Sequence[int] = (2, 3, 4)) -> dict[str, Any]:
-    """What :func:`~vision_rc.core.rc.stability_report` fed ``fit_cycles`` predicts.
+    """What :func:`~vision_rc.core.stability.stability_report` fed ``fit_cycles`` predicts.
 
     The report estimates the loop ``H G`` per DFT bin from the control points applied and
     the encoders measured in the two cycles. ``bound`` is its contraction (the sup over

@@ -1,6 +1,6 @@
 """A robot's recorded stability report: saved, loaded, and used to check a gain.
 
-A report recorded on the robot (:func:`~vision_rc.core.rc.stability_report`) is saved with
+A report recorded on the robot (:func:`~vision_rc.core.stability.stability_report`) is saved with
 :func:`save_stability_report` and named in the cell file (``[rc] stability_report``), so a
 gain that robot would not take is refused at start (:func:`check_kp`).
 """
@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vision_rc.config.validate import check_required, finite, get_field
-from vision_rc.core.rc import StabilityReport
+from vision_rc.core.stability import StabilityReport
 from vision_rc.errors import ConfigError
 
 __all__ = [
@@ -41,7 +41,7 @@ STABILITY_FORMAT = "vision_rc.stability_report/1"
 
 @dataclass(frozen=True)
 class RecordedStability:
-    """A :class:`~vision_rc.core.rc.StabilityReport` with what it was measured on.
+    """A :class:`~vision_rc.core.stability.StabilityReport` with what it was measured on.
 
     The loop ``H G`` depends on the spline degree, the FIR half-length ``r``, the number
     of via-points ``n`` (the frequency bins) and the knot span ``T`` (the plant's
@@ -137,8 +137,8 @@ def check_kp(kp: float, report: StabilityReport | RecordedStability | float,
              where: str = "") -> float:
     """Refuse a scalar learning gain the recorded loop of a robot would not take.
 
-    ``report`` is the robot's :class:`~vision_rc.core.rc.StabilityReport` (from
-    :func:`~vision_rc.core.rc.stability_report` on recorded cycles), a
+    ``report`` is the robot's :class:`~vision_rc.core.stability.StabilityReport` (from
+    :func:`~vision_rc.core.stability.stability_report` on recorded cycles), a
     :class:`RecordedStability` read back from disk, or just its ``kp_max``. With a
     report the predicted per-cycle error factor at ``kp`` is ``max |1 - kp H G|`` over
     the excited frequencies (eq. 22); it must be below 1. Returns that factor (or

@@ -25,7 +25,8 @@ from vision_rc.core.guard import (
     StepDetector,
     StepEvent,
 )
-from vision_rc.core.rc import BSplineRC, StabilityReport, interpolation_response, stability_report
+from vision_rc.core.rc import BSplineRC
+from vision_rc.core.stability import StabilityReport, interpolation_response, stability_report
 
 __all__ = [
     "BSplineGenerator",
