@@ -95,6 +95,8 @@ def main_init(argv: Sequence[str] | None = None) -> int:
 #: ``vision-rc cell SUB``: (module, attribute with ``(argv) -> int``, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str, str]] = {
     "init": ("vision_rc.apps.cell", "main_init", "write a cell folder for a robot description"),
+    "check": ("vision_rc.apps.preflight", "main_check",
+              "per via-point: reach, margins, speeds, what the camera sees; a verdict"),
 }
 
 

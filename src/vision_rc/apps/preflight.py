@@ -14,6 +14,14 @@ on it. Without one the cell file only knows the nominal range ``0 < kp < 2`` (an
 loop ``H G = 1``); a new robot's lag or resonance lowers the bound, and only its
 recorded cycles say by how much.
 
+``vision-rc cell check CELL.toml [--json]`` (:func:`main_check`) runs these file checks
+and then :func:`vision_rc.cellsetup.check.check_cell_usable` on every via-point (reach,
+joint-limit margin, manipulability, joint speeds and accelerations at ``T``, what the
+camera sees), printing a table and a verdict (or, with ``--json``, one object with a list
+entry per via-point): exit 0 when every via-point is usable, 1 with what to change for
+each failure, 2 when a file does not load. ``vision-rc launch`` runs the same check
+(:func:`check_before_start`) before it starts any service.
+
 Command line (exit 0 when everything passes, 2 with the problems on stderr)::
 
     python -m vision_rc.apps.preflight services/cell.toml            # launch file
@@ -26,21 +34,27 @@ from __future__ import annotations
 
 import argparse
 import functools
+import json
 import sys
 import tomllib
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from vision_rc.config.calib import load_transform
 from vision_rc.config.cell import CellConfig, load_cell_config, validate_cell_config
 from vision_rc.config.stability import check_kp, load_stability_report
-from vision_rc.errors import ConfigError
+from vision_rc.errors import ConfigError, VisionRCError
 from vision_rc.sim.truth import load_sim_truth
 
-__all__ = ["check_cell", "check_kp", "check_launch_file", "main"]
+if TYPE_CHECKING:
+    from vision_rc.cellsetup.check import CellCheck
+    from vision_rc.config.launch import LaunchFile
+
+__all__ = ["check_before_start", "check_cell", "check_kp", "check_launch_file", "main",
+           "main_check"]
 
 def _collect(problems: list[str], path: Path, check: Callable[[], Any]) -> Any:
     """Run one file's check; a refusal (or a loader's crash on it) becomes a problem line."""
@@ -125,6 +139,50 @@ def _is_launch_file(path: Path) -> bool:
     except (OSError, tomllib.TOMLDecodeError):
         return False  # let the cell loader word the error
     return isinstance(data.get("cell"), dict)
+
+
+def check_before_start(launch: LaunchFile) -> CellCheck:
+    """The files of a launch file's cell (:func:`check_cell`, raising ConfigError) and then
+    every via-point (:func:`~vision_rc.cellsetup.check.check_cell_usable`) with the launch
+    file's overrides, acceleration limits and scale."""
+    from vision_rc.cellsetup.check import check_cell_usable
+
+    cfg = check_cell(launch.cell_config)
+    return check_cell_usable(cfg, acceleration_limit=launch.safety.joint_acceleration_limit,
+                             scale=launch.scale)
+
+
+def main_check(argv: Sequence[str] | None = None) -> int:
+    """``vision-rc cell check``: 0 every via-point usable, 1 not (with the fixes), 2 a file
+    does not load."""
+    from vision_rc.cellsetup.check import check_cell_usable
+    from vision_rc.config.launch import load_launch_file
+
+    parser = argparse.ArgumentParser(
+        prog="vision-rc cell check",
+        description="Per via-point of a cell: does IK reach it (margin to the joint limits), "
+                    "manipulability, the joint speeds and accelerations the path needs at T, "
+                    "whether the camera sees the marker; a verdict and what to change. Exit 0 "
+                    "when every via-point is usable, 1 when not, 2 when a file does not load.")
+    parser.add_argument("cell", type=Path, metavar="CELL.toml",
+                        help="a cell file (calib/cell.toml) or a launch file (its cell with "
+                             "the launch file's T, n, acceleration limits and scale)")
+    parser.add_argument("--json", action="store_true",
+                        help="print one JSON object (a list entry per via-point)")
+    args = parser.parse_args(argv)
+    try:
+        if _is_launch_file(args.cell):
+            result = check_before_start(load_launch_file(args.cell))
+        else:
+            result = check_cell_usable(check_cell(args.cell))
+    except VisionRCError as exc:
+        print(f"vision-rc cell check: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(result.to_json(), indent=1))
+    else:
+        print(result.text())
+    return 0 if result.usable else 1
 
 
 def main(argv: Sequence[str] | None = None) -> int:
