@@ -3,7 +3,7 @@
     .venv/bin/python benchmarks/bench_tracker.py            # full run (about 2 minutes)
     .venv/bin/python benchmarks/bench_tracker.py --quick    # smaller samples
 
-Rendered frames come from ``vision_rc.sim.camera.FloatingMarkerScene``: the cell's
+Rendered frames come from ``vision_rc.sim.renderer.FloatingMarkerScene``: the cell's
 ``RGBDCamera`` (calib/camera_info.yaml, TinyRenderer, Xtion-class noise) looking at the
 calib/marker.yaml marker on a free-floating visual body in front of a grey backdrop.
 Ground truth is the pose the marker was placed at. Prints markdown tables (the ones in
@@ -23,8 +23,8 @@ import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from vision_rc.sim.camera import CameraIntrinsics, CameraNoise
 from vision_rc.sim.marker_scene import FloatingMarkerScene
+from vision_rc.sim.renderer import CameraIntrinsics, CameraNoise
 from vision_rc.transforms import pose_error
 from vision_rc.vision import (
     DetectorConfig,

@@ -11,14 +11,14 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from vision_rc.errors import ConfigError, ShapeError
-from vision_rc.sim.camera import (
+from vision_rc.sim.marker import MarkerVisual
+from vision_rc.sim.renderer import (
     CameraIntrinsics,
     CameraNoise,
     RGBDCamera,
     RGBDFrame,
     aruco_dictionary,
 )
-from vision_rc.sim.marker import MarkerVisual
 from vision_rc.transforms import transform_from_pos_quat
 from vision_rc.vision.markers import marker_object_points
 

@@ -11,8 +11,8 @@ import pytest
 import yaml
 
 from vision_rc.apps.detect import load_depth, main
-from vision_rc.sim.camera import CameraIntrinsics, CameraNoise
 from vision_rc.sim.marker_scene import FloatingMarkerScene
+from vision_rc.sim.renderer import CameraIntrinsics, CameraNoise
 from vision_rc.transforms import pose_error
 
 CALIB = Path(__file__).resolve().parents[2] / "calib"

@@ -7,8 +7,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from vision_rc.errors import ConfigError
-from vision_rc.sim.camera import CameraIntrinsics, CameraNoise
 from vision_rc.sim.marker_scene import FloatingMarkerScene
+from vision_rc.sim.renderer import CameraIntrinsics, CameraNoise
 from vision_rc.vision import DetectorConfig, MarkerDetector, aruco_dictionary, to_gray
 from vision_rc.vision.detect import fit_edges, refine_edges
 from vision_rc.vision.markers import marker_object_points

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from vision_rc.errors import ConfigError, ShapeError
-from vision_rc.sim.camera import CameraIntrinsics, CameraNoise
 from vision_rc.sim.marker_scene import FloatingMarkerScene
+from vision_rc.sim.renderer import CameraIntrinsics, CameraNoise
 from vision_rc.transforms import invert, pose_error, transform_from_pose_vector
 from vision_rc.vision import (
     DetectorConfig,

@@ -18,7 +18,7 @@ The interface is the one of a real controller's external-control option:
 * :meth:`Cell.encoders` are the motor-side positions (quantised, optionally noisy);
   :meth:`Cell.link_positions` and :meth:`Cell.truth` are the truth, for scoring only.
 * The camera: :meth:`Cell.render` renders an RGB-D frame of the current sample (through
-  :mod:`vision_rc.sim.camera`); when to render (the via-point instants, the free-running
+  :mod:`vision_rc.sim.renderer`); when to render (the via-point instants, the free-running
   rate) is the sim service's schedule (:mod:`vision_rc.services.sim`).
 * Measurement faults, on purpose (:class:`CameraFaults`, all off by default): a seeded
   random share of the renders shows no marker (it is moved behind the camera for that
@@ -55,7 +55,7 @@ from vision_rc.transforms import invert, transform_from_pos_quat
 from vision_rc.wire.status import Mode
 
 if TYPE_CHECKING:
-    from vision_rc.sim.camera import CameraNoise, RGBDFrame
+    from vision_rc.sim.renderer import CameraNoise, RGBDFrame
 
 __all__ = ["CameraFaults", "Cell", "CellTrace", "CellTruth", "SetpointError"]
 
@@ -443,13 +443,13 @@ class Cell:
     def _ensure_camera(self) -> None:
         if self._camera is not None:
             return
-        from vision_rc.sim.camera import (
+        from vision_rc.sim.marker import MarkerVisual
+        from vision_rc.sim.renderer import (
             CameraIntrinsics,
             CameraNoise,
             RGBDCamera,
             aruco_dictionary,
         )
-        from vision_rc.sim.marker import MarkerVisual
 
         intrinsics = CameraIntrinsics.from_camera_info(self.config.camera_info)
         try:

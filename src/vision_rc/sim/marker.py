@@ -6,7 +6,7 @@ follows a link *frame* (the URDF joint frame, not the link's centre of mass) at 
 so that the marker frame is OpenCV's: origin at the centre, x right, y up in the marker
 image, z out of the printed face.
 The quad carries :data:`MARKER_USER_DATA_KEY` user data, so a
-:class:`~vision_rc.sim.camera.RGBDCamera` in the same client finds where its fine detail is.
+:class:`~vision_rc.sim.renderer.RGBDCamera` in the same client finds where its fine detail is.
 """
 
 from __future__ import annotations

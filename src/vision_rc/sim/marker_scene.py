@@ -10,9 +10,9 @@ import pybullet as pb
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from vision_rc.sim.camera import RGBDCamera
 from vision_rc.sim.camera_noise import CameraNoise
 from vision_rc.sim.marker import MarkerVisual
+from vision_rc.sim.renderer import RGBDCamera
 from vision_rc.vision.frames import RGBDFrame
 from vision_rc.vision.intrinsics import CameraIntrinsics
 from vision_rc.vision.markers import aruco_dictionary
