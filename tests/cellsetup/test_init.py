@@ -138,8 +138,10 @@ def test_a_path_file_is_placed_copied_and_named_in_the_cell_file(tmp_path: Path)
     csv = _rounded_rectangle_csv(tmp_path / "rectangle.csv")
     done = init_cell(tmp_path / "c", ARM6, "flange", path_file=csv)
     assert (tmp_path / "c" / "rectangle.csv").read_text() == csv.read_text()
-    assert 'path = "rectangle.csv"' in done.cell_file.read_text()
-    assert "n = 40" in done.cell_file.read_text()
+    cfg = load_cell_config(done.cell_file)
+    assert cfg.path_file == tmp_path / "c" / "rectangle.csv"
+    assert cfg.n == 40
+    assert load_launch_file(done.launch_file).cell_config.n == 40
     assert len(done.placement.vias) == 40
     assert max(v.view_angle_deg for v in done.placement.vias) > 9.0  # the tilt is seen
 

@@ -42,7 +42,7 @@ from vision_rc.cellsetup.urdf import PreparedURDF, prepare_urdf
 from vision_rc.config.calib import save_transform, transform_to_mapping
 from vision_rc.errors import ConfigError
 from vision_rc.kinematics import RobotModel
-from vision_rc.task.path import fig15_via_points
+from vision_rc.task.path import PathSpace, fig15_via_points, load_path_file
 from vision_rc.vision.intrinsics import CameraIntrinsics
 
 __all__ = [
@@ -50,7 +50,6 @@ __all__ = [
     "MARKER_MOUNT_ERROR",
     "CellInit",
     "init_cell",
-    "load_path_csv",
     "marker_intrinsics",
 ]
 
@@ -81,40 +80,6 @@ def _transform(translation: FloatArray, rotvec: FloatArray) -> FloatArray:
     T[:3, :3] = Rotation.from_rotvec(rotvec).as_matrix()
     T[:3, 3] = translation
     return T
-
-
-def load_path_csv(path: str | Path) -> FloatArray:
-    """``(n, 4, 4)`` task-frame via-points of a path file, header ``x,y,z,rx,ry,rz``.
-
-    Metres and the rotation vector of ``task_R_marker`` (radians). Only what placement
-    needs; the run's own reader (``[scenario] path``) is the one that checks the file.
-    """
-    p = Path(path)
-    try:
-        lines = [ln.strip() for ln in p.read_text().splitlines() if ln.strip()
-                 and not ln.lstrip().startswith("#")]
-    except OSError as exc:
-        raise ConfigError(f"{p}: cannot read the path file: {exc.strerror or exc}") from exc
-    header = [h.strip() for h in lines[0].split(",")] if lines else []
-    if header != ["x", "y", "z", "rx", "ry", "rz"]:
-        raise ConfigError(f"{p}: cell init places a workspace path: the header must be "
-                          f"x,y,z,rx,ry,rz (m, rotation vector in rad), got {header}")
-    rows = []
-    for k, line in enumerate(lines[1:], start=2):
-        try:
-            values = [float(v) for v in line.split(",")]
-        except ValueError as exc:
-            raise ConfigError(f"{p} line {k}: not 6 numbers: {line!r}") from exc
-        if len(values) != 6 or not all(math.isfinite(v) for v in values):
-            raise ConfigError(f"{p} line {k}: need 6 finite numbers, got {line!r}")
-        rows.append(values)
-    if len(rows) < 4:
-        raise ConfigError(f"{p}: {len(rows)} via-points; a path needs at least 4")
-    arr = np.array(rows)
-    out = np.tile(np.eye(4), (len(arr), 1, 1))
-    out[:, :3, :3] = Rotation.from_rotvec(arr[:, 3:]).as_matrix()
-    out[:, :3, 3] = arr[:, :3]
-    return out
 
 
 @dataclass(frozen=True)
@@ -285,6 +250,21 @@ def _placement_json(placement: Placement, prepared: PreparedURDF) -> dict[str, A
     }
 
 
+def _check_written(out: Path) -> None:
+    """Load what was written with the loaders the run and the services use."""
+    from vision_rc.config.cell import load_cell_config
+    from vision_rc.config.launch import load_launch_file
+    from vision_rc.sim.truth import load_sim_truth
+
+    for name, load in (("cell.toml", load_cell_config), ("launch.toml", load_launch_file),
+                       ("sim_truth.yaml", load_sim_truth)):
+        try:
+            load(out / name)
+        except ConfigError as exc:
+            raise ConfigError(f"cell init wrote {out / name}, which its loader refuses "
+                              f"(a bug of cell init; please report it): {exc}") from exc
+
+
 def init_cell(folder: str | Path, urdf: str | Path, flange_link: str, *,
               home: FloatArray | None = None, path_file: str | Path | None = None,
               options: PlacementOptions | None = None, force: bool = False,
@@ -303,7 +283,8 @@ def init_cell(folder: str | Path, urdf: str | Path, flange_link: str, *,
     out.mkdir(parents=True, exist_ok=True)
     prepared = prepare_urdf(src, flange_link, out / "robot.urdf")
     robot = RobotModel(prepared.path, flange_link)
-    vias = fig15_via_points(60) if path_file is None else load_path_csv(path_file)
+    vias = (fig15_via_points(60) if path_file is None
+            else load_path_file(path_file, space=PathSpace.WORKSPACE).task_T_marker())
     camera, side = marker_intrinsics()
     placement = place_cell(robot, vias, camera, side, home=home, options=options,
                            camera_error=_transform(*CAMERA_ERROR))
@@ -349,6 +330,7 @@ def init_cell(folder: str | Path, urdf: str | Path, flange_link: str, *,
                                   len(vias), f"{src.name}, flange {flange_link}"))
     write("launch.toml", _launch_toml(name, len(vias)))
     write("placement.json", json.dumps(_placement_json(placement, prepared), indent=1) + "\n")
+    _check_written(out)
     return CellInit(folder=out, cell_file=out / "cell.toml", launch_file=out / "launch.toml",
                     urdf=prepared, placement=placement, files=tuple(written))
 
