@@ -15,6 +15,18 @@ into ``DIR/run.recovered.mcap`` (:func:`vision_rc.apps.logtools.recover`) and la
 much of it is whole. The launcher's own zenoh session joins the cell like any other peer
 (it is started first, so it normally holds the entry endpoint).
 
+Before it starts anything, launch runs ``vision-rc cell check`` on the launch file's cell
+(:func:`vision_rc.apps.preflight.check_before_start`: every file, then every via-point's
+reach, margins, speeds and view) and refuses to start (exit 2) with the same messages
+when a via-point is not usable; ``--no-check`` skips it. While the cell runs, a cycle in
+which the tracker accepted fewer than half of the via-point frames gets a warning line
+after its table row, with the refusal counts per reason and what to check; a run in
+which no via-point error was accepted at all ends with that message and exit 3.
+
+Exit codes: 0 done; 1 a required service died or exited non-zero, or the log is
+unreadable; 2 a bad launch file or a cell that fails the check; 3 the run learned
+nothing (the rc never received a usable measurement).
+
 Launch also watches every service's liveliness token while the cell runs and reports a
 token that disappears (a stopped process, a cut link: the 1 s lease runs out) and its
 return, with how long it was gone. ``--remote NAME`` names services of the launch file
@@ -39,7 +51,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-from vision_rc.apps.progress import Liveliness, Monitor, follow
+from vision_rc.apps.progress import Liveliness, Monitor, follow, nothing_learned
 from vision_rc.apps.report import read_run, summary, write_report
 from vision_rc.config.launch import (
     STOP_ORDER,
@@ -48,7 +60,7 @@ from vision_rc.config.launch import (
     load_launch_file,
     with_cli_overrides,
 )
-from vision_rc.errors import ConfigError, DecodeError
+from vision_rc.errors import ConfigError, DecodeError, VisionRCError
 from vision_rc.wire import messages as msg
 from vision_rc.wire.status import Mode
 from vision_rc.wire.transport import ZenohTransport
@@ -239,8 +251,14 @@ def _finish(out: Path, children: Sequence[Child], cycles: int, args: argparse.Na
     recorder = next((c for c in children if c.spec.name == "recorder"), None)
     if recorder is not None and recorder.extra.get("restarts", 0):
         code = _join_parts(out, recorder) or code
-    code = _write_outputs(out, cycles, args, show) or code
-    return code
+    written = _write_outputs(out, cycles, args, show)
+    if written == NOTHING_LEARNED:
+        return code or written  # a dead service's 1 says more
+    return written or code
+
+
+#: launch's exit code when the run learned nothing
+NOTHING_LEARNED = 3
 
 
 def _join_parts(out: Path, recorder: Child) -> int:
@@ -346,11 +364,34 @@ def _write_outputs(out: Path, cycles: int, args: argparse.Namespace, show: bool)
     missing = [name for name in msg.TOPICS if run_log.topics.get(name, 0) == 0]
     if missing and show:
         print(f"note: no messages on {', '.join(missing)}", flush=True)
+    scored = run_log.scorer.complete_cycles()[:cycles]
+    why = nothing_learned(run_log.scorer, scored)
+    if why is not None:
+        print(f"vision-rc launch: {why} (exit {NOTHING_LEARNED})", file=sys.stderr, flush=True)
+        return NOTHING_LEARNED
     return 0
 
 
+def _cell_check(launch: LaunchFile) -> str | None:
+    """Why the cell must not start (``vision-rc cell check``'s messages), or None."""
+    from vision_rc.apps.preflight import check_before_start
+
+    try:
+        result = check_before_start(launch)
+    except VisionRCError as exc:
+        return str(exc)
+    if result.usable:
+        return None
+    return (f"the cell check failed; nothing started (see `vision-rc cell check "
+            f"{launch.path}`, or --no-check):\n{result.text(failures_only=True)}")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="vision-rc launch", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="vision-rc launch", description=__doc__.splitlines()[0],
+        epilog="exit codes: 0 done; 1 a required service died or exited non-zero (or the "
+               "log is unreadable); 2 a bad launch file, or the cell check failed (nothing "
+               "started); 3 the run learned nothing (the tracker accepted no via-point frame)")
     parser.add_argument("launch_file", type=Path, nargs="?", default=Path("services/cell.toml"))
     parser.add_argument("--cycles", type=int, help="stop after K complete cycles "
                         "(default: the file's [scenario] cycles)")
@@ -373,6 +414,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="services of the launch file that run on another host: not "
                              "started here, but waited for and watched (docs/multi-host.md)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar or table")
+    parser.add_argument("--no-check", action="store_true",
+                        help="start without running `vision-rc cell check` on the cell first")
     return parser
 
 
@@ -391,6 +434,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"vision-rc launch: {exc}", file=sys.stderr)
         return 2
+    if not args.no_check:
+        refused = _cell_check(launch)
+        if refused is not None:
+            print(f"vision-rc launch: {refused}", file=sys.stderr)
+            return 2
     out = args.out or Path("runs") / time.strftime("%Y%m%d-%H%M%S")
     out.mkdir(parents=True, exist_ok=True)
     return run(launch, args, out.resolve())

@@ -4,6 +4,11 @@
 true via-point errors, scored by :class:`~vision_rc.apps.report.Scorer`);
 :class:`Liveliness` says on stderr when a service's token goes and comes back;
 :func:`follow` draws the progress bar and prints one table row per finished cycle.
+
+A cycle in which the tracker accepted fewer than :data:`LOW_ACCEPTED_SHARE` of the
+via-point frames (refused with a reason, or never sent) gets a warning line after its
+row (:func:`cycle_warning`: the counts per refusal reason and what to check); at the end
+:func:`nothing_learned` says whether the run gave the rc any usable measurement at all.
 """
 
 from __future__ import annotations
@@ -11,7 +16,8 @@ from __future__ import annotations
 import sys
 import threading
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections import Counter
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any, Protocol, TypeVar
 
 from vision_rc.apps.report import Scorer, row, table
@@ -19,9 +25,84 @@ from vision_rc.errors import DecodeError
 from vision_rc.wire import messages as msg
 from vision_rc.wire.transport import ZenohTransport
 
-__all__ = ["Liveliness", "Monitor", "follow"]
+__all__ = ["LOW_ACCEPTED_SHARE", "Liveliness", "Monitor", "cycle_warning", "follow",
+           "nothing_learned", "refusals"]
 
 T = TypeVar("T")
+
+#: a cycle with fewer accepted via-point frames than this share is warned about
+LOW_ACCEPTED_SHARE = 0.5
+#: the refusal reported when the tracker sent nothing for a via-point
+MISSING = "no_message"
+#: what to check, per refusal reason (vision_rc.vision.tracker.RejectReason)
+_HINTS = {
+    "no_marker": "the marker faces the camera and is in view at every via-point "
+                 "(vision-rc cell check), the lighting",
+    "partial": "the whole marker is inside the image (move the task toward the image "
+               "centre; vision-rc cell check)",
+    "high_reprojection": "the camera intrinsics (camera_info) and the marker side "
+                         "(marker.yaml), blur",
+    "ambiguous_flip": "the view angle (a marker seen nearly face-on flips; tilt it a "
+                      "little) and the marker side",
+    "depth_disagrees": "the depth alignment and the camera intrinsics",
+    "implausible_jump": "the calibration (base_T_camera, flange_T_marker) and the marker "
+                        "mount",
+    MISSING: "that the tracker runs and receives the via-point frames (its log)",
+}
+_GENERIC_HINT = ("check the marker faces the camera and is in view, the lighting, the "
+                 "calibration (vision-rc cell check)")
+
+
+def refusals(scorer: Scorer, cycles: Iterable[int]) -> tuple[int, int, Counter[str]]:
+    """(accepted, via-points, refusal counts by reason) over ``cycles``; a via-point the
+    tracker sent nothing for counts as :data:`MISSING`."""
+    accepted, total = 0, 0
+    reasons: Counter[str] = Counter()
+    for c in cycles:
+        meas = scorer.measured.get(c, {})
+        for i in range(scorer.n):
+            total += 1
+            e = meas.get(i)
+            if e is None:
+                reasons[MISSING] += 1
+            elif e.accepted:
+                accepted += 1
+            else:
+                reasons[e.reason or "unknown"] += 1
+    return accepted, total, reasons
+
+
+def _what_to_check(reasons: Counter[str]) -> str:
+    hints = [_HINTS[r] for r, _ in reasons.most_common() if r in _HINTS]
+    return ("check " + "; ".join(dict.fromkeys(hints))) if hints else _GENERIC_HINT
+
+
+def _counts(reasons: Counter[str]) -> str:
+    return ", ".join(f"{r} {k}" for r, k in reasons.most_common())
+
+
+def cycle_warning(scorer: Scorer, cycle: int) -> str | None:
+    """A warning line when the tracker accepted too few of ``cycle``'s via-point frames."""
+    accepted, total, reasons = refusals(scorer, [cycle])
+    if total == 0 or accepted >= LOW_ACCEPTED_SHARE * total:
+        return None
+    what = ("no usable measurement: the rc learns nothing from it" if accepted == 0
+            else f"the rc learns from {accepted} via-point(s) only")
+    return (f"warning: cycle {cycle}: the tracker accepted {accepted} of {total} via-point "
+            f"frames ({what}); refused: {_counts(reasons)}; {_what_to_check(reasons)}")
+
+
+def nothing_learned(scorer: Scorer, cycles: Sequence[int]) -> str | None:
+    """Why the run learned nothing (no via-point error of ``cycles`` was accepted), or
+    None when the rc had measurements to learn from."""
+    if not cycles:
+        return None
+    accepted, total, reasons = refusals(scorer, cycles)
+    if accepted:
+        return None
+    return (f"nothing was learned: the tracker accepted none of the {total} via-point frames "
+            f"of {len(cycles)} cycle(s) (refused: {_counts(reasons)}); "
+            f"{_what_to_check(reasons)}")
 
 
 class Process(Protocol):
@@ -135,6 +216,10 @@ class Monitor:
         with self.lock:
             return self.scorer.cycle(c)
 
+    def cycle_warning(self, c: int) -> str | None:
+        with self.lock:
+            return cycle_warning(self.scorer, c)
+
 
 def follow(n: int, monitor: Monitor, dead: Callable[[], T | None], cycles: int,
            stop: threading.Event, show: bool, liveliness: Liveliness) -> T | None:
@@ -159,6 +244,9 @@ def follow(n: int, monitor: Monitor, dead: Callable[[], T | None], cycles: int,
             while printed < len(done) and printed < cycles:
                 if show:
                     tqdm.write(row(monitor.cycle_row(done[printed])), file=sys.stdout)
+                warning = monitor.cycle_warning(done[printed])
+                if warning is not None:
+                    tqdm.write(warning, file=sys.stdout if show else sys.stderr)
                 printed += 1
             if printed >= cycles:
                 return None

@@ -138,8 +138,9 @@ class CellCheck:
                 "acceleration_factor": _finite(self.acceleration_factor),
                 "fixes": list(self.fixes), "vias": [v.to_json() for v in self.vias]}
 
-    def text(self) -> str:
-        """The human-readable report: a table of the via-points, the verdict, the fixes."""
+    def text(self, failures_only: bool = False) -> str:
+        """The human-readable report: a table of the via-points (``failures_only``: of
+        those that fail), the verdict, the fixes."""
         lines = [f"{self.cell}: {self.n} via-points ({self.space}), T = {self.T:g} s",
                  f"{'via':>4} {'reach':>5} {'margin':>7} {'manip':>7} {'cond':>6} "
                  f"{'speed':>6} {'accel':>6} {'view':>6} {'dist':>6} {'px':>5} {'edge':>5}"
@@ -147,6 +148,8 @@ class CellCheck:
                  f"{'':>4} {'':>5} {'rad':>7} {'':>7} {'':>6} {'x lim':>6} {'x lim':>6} "
                  f"{'deg':>6} {'m':>6} {'side':>5} {'px':>5}"]
         for v in self.vias:
+            if failures_only and v.usable:
+                continue
             lines.append(
                 f"{v.index:>4} {'yes' if v.reached else 'NO':>5} {v.limit_margin_rad:7.3f} "
                 f"{v.manipulability:7.4f} {v.conditioning:6.3f} {v.speed_factor:6.2f} "
