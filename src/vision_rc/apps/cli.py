@@ -22,6 +22,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "launch": ("vision_rc.apps.launch", "start a process set from a launch file"),
     "service": ("vision_rc.apps.service", "run one service (sim, tracker, rc, recorder)"),
     "play": ("vision_rc.apps.play", "republish an MCAP log on zenoh"),
+    "view": ("vision_rc.apps.view", "the live cell in Foxglove (a Foxglove WebSocket server)"),
     "report": ("vision_rc.apps.report", "MCAP log -> summary.json and report.png"),
     "log": ("vision_rc.apps.logtools", "MCAP log tools (recover)"),
     "cell": ("vision_rc.apps.cell", "set up and check a cell (init, check)"),

@@ -48,6 +48,9 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+import foxglove
+from foxglove.websocket import ChannelView, Client, ServerListener
+
 from vision_rc.errors import ConfigError
 from vision_rc.wire import messages as msg
 from vision_rc.wire.transport import (
@@ -79,6 +82,8 @@ DEFAULT_BACKLOG = 64
 IMAGE_CHANNELS: frozenset[str] = frozenset({msg.CAMERA_RGB, msg.CAMERA_DEPTH})
 #: how many messages every other channel keeps between zenoh and the server
 RING_DEPTH = 64
+#: how long closing waits for the server to close its viewers' connections (s)
+STOP_TIMEOUT_S = 2.0
 #: the liveliness token's service name
 SERVICE = "view"
 #: the encoding of every channel's messages and schemas (the MCAP's)
@@ -139,20 +144,20 @@ class Rings:
             self._cond.notify_all()
 
 
-class _Subscribers:
+class _Subscribers(ServerListener):
     """The server's listener: how many viewers subscribe to each topic."""
 
     def __init__(self) -> None:
         self._count: dict[str, int] = {}
         self._cond = threading.Condition()
 
-    def on_subscribe(self, client: Any, channel: Any) -> None:
+    def on_subscribe(self, client: Client, channel: ChannelView) -> None:
         with self._cond:
             self._count[channel.topic] = self._count.get(channel.topic, 0) + 1
             self._cond.notify_all()
         log.info("viewer %s subscribed to %s", client.id, channel.topic)
 
-    def on_unsubscribe(self, client: Any, channel: Any) -> None:
+    def on_unsubscribe(self, client: Client, channel: ChannelView) -> None:
         with self._cond:
             self._count[channel.topic] = max(0, self._count.get(channel.topic, 0) - 1)
             self._cond.notify_all()
@@ -184,8 +189,6 @@ class LiveView:
     def __init__(self, transport: Transport, *, port: int = DEFAULT_PORT,
                  host: str = "127.0.0.1", backlog: int = DEFAULT_BACKLOG,
                  on_close: Callable[[], None] | None = None) -> None:
-        import foxglove
-
         if backlog < 1:
             raise ConfigError(f"view backlog must be >= 1 message, got {backlog}")
         if not 0 <= port < 65536:
@@ -254,12 +257,27 @@ class LiveView:
         self.rings.close()
         if self._thread.is_alive() and self._thread is not threading.current_thread():
             self._thread.join()
-        self._server.stop()
+        self._stop_server()
         for channel in self._channels.values():
             channel.close()
         if self._on_close is not None:
             on_close, self._on_close = self._on_close, None
             on_close()
+
+    def _stop_server(self) -> None:
+        """Stop the server, waiting at most :data:`STOP_TIMEOUT_S` for it.
+
+        The SDK's ``stop()`` waits for every viewer's connection to close, and the close
+        frame queues behind what a stalled viewer has not read: the view must not hang on
+        such a viewer, so it stops the server from a helper thread and leaves that thread
+        (a daemon) if the stop does not finish in time.
+        """
+        stopper = threading.Thread(target=self._server.stop, name="view-stop", daemon=True)
+        stopper.start()
+        stopper.join(STOP_TIMEOUT_S)
+        if stopper.is_alive():
+            log.warning("a viewer that does not read kept the server from closing for %.0f s;"
+                        " leaving its connection", STOP_TIMEOUT_S)
 
     def __enter__(self) -> LiveView:
         return self
