@@ -17,6 +17,7 @@ import base64
 import io
 import json
 import math
+import signal
 import socket
 import struct
 import subprocess
@@ -297,3 +298,25 @@ def test_closing_the_view_does_not_wait_for_a_viewer_that_never_reads(viewers):
         closer.start()
         closer.join(RECV_TIMEOUT_S)  # a hang guard: without the bound it never returns
     assert not closer.is_alive(), "closing the view hung on the stalled viewer"
+
+
+def test_the_view_command_serves_until_interrupted(viewers):
+    config = cell_config()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "vision_rc.apps.cli", "view", "--port", "0",
+         "--entry", config.entry], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        text=True)
+    try:
+        assert proc.stdout is not None
+        first = proc.stdout.readline()
+        url = next(word for word in first.split() if word.startswith("ws://"))
+        viewer = Viewer(url, viewers)
+        viewer.wait_advertised(t.mcap_topic for t in msg.TOPICS.values())
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=RECV_TIMEOUT_S)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, err
+    assert "relayed 0 messages" in out
