@@ -186,6 +186,10 @@ def read_run(path: str | Path) -> RunLog:
     except (McapError, *CHUNK_ERRORS) as exc:
         raise damage_error(p, exc) from None
     meta["undecodable_messages"] = bad
+    if via_task is not None and len(via_task) != int(meta["n"]):
+        raise DecodeError(f"{p}: the run metadata says n = {meta['n']} via-points but the "
+                          f"scene's via/task holds {len(via_task)}; the log is inconsistent "
+                          "(metadata from another run?)")
     truth_poses.sort(key=lambda item: item[0])
     return RunLog(meta, scorer, truth_poses, via_task, dict(topics), clock)
 
@@ -194,6 +198,8 @@ def summary(run: RunLog, max_cycles: int | None = None) -> dict[str, Any]:
     """The docs/architecture.md §7 summary of the complete cycles (at most ``max_cycles``)."""
     keys = ("scenario", "space", "degree", "n", "T", "Ts", "kp", "seed")
     out: dict[str, Any] = {k: run.meta.get(k) for k in keys}
+    if "path" in run.meta:  # a path file (a Fig. 15 run's summary has no "path")
+        out["path"] = run.meta["path"]
     cycles = run.scorer.complete_cycles()
     if max_cycles is not None:
         cycles = cycles[:max_cycles]
@@ -227,7 +233,9 @@ def write_report(run: RunLog, png: Path, max_cycles: int | None = None) -> None:
     path, per_cycle = _plot_path(ax_path, run, cycles, sched)
     _plot_cycles(ax_cycle, run, cycles)
     _plot_along(ax_along, run, cycles, sched, path, per_cycle, n)
-    title = (f"{meta.get('scenario')} - n = {n}, T = {meta.get('T')} s, degree "
+    name = meta.get("scenario") if "path" not in meta else \
+        f"{meta.get('scenario')} on {meta['path']}"
+    title = (f"{name} - n = {n}, T = {meta.get('T')} s, degree "
              f"{meta.get('degree')}, kp = {meta.get('kp')}, seed {meta.get('seed')}")
     fig.suptitle(title)
     fig.tight_layout()
