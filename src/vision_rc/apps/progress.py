@@ -37,7 +37,7 @@ MISSING = "no_message"
 #: what to check, per refusal reason (vision_rc.vision.tracker.RejectReason)
 _HINTS = {
     "no_marker": "the marker faces the camera and is in view at every via-point "
-                 "(vision-rc cell check), the lighting",
+                 "(vision-rc cell check), the lighting, the calibration",
     "partial": "the whole marker is inside the image (move the task toward the image "
                "centre; vision-rc cell check)",
     "high_reprojection": "the camera intrinsics (camera_info) and the marker side "

@@ -385,9 +385,9 @@ def _fixes(cfg: CellConfig, robot: RobotModel, verdicts: list[ViaVerdict],
                          f"those rows of {cfg.path_file}")
         else:
             assert targets is not None
-            far = max(missed, key=lambda i: float(np.linalg.norm(
+            worst = max(missed, key=lambda i: float(np.linalg.norm(
                 targets[i][:3, 3] - robot.fk(home)[:3, 3])))
-            shift = _reach_shift(robot, targets[far], home)
+            shift = _reach_shift(robot, targets[worst], home)
             if shift is None:
                 fixes.append(f"IK does not reach {where} (orientation unreachable even at "
                              "home's flange position): turn the task (camera_T_task) or the "
@@ -445,15 +445,15 @@ def _fixes(cfg: CellConfig, robot: RobotModel, verdicts: list[ViaVerdict],
                          "at the task's centre (base_T_camera) or make the path smaller")
     dlo, dhi = opts.distance_range_m
     near = [v for v in verdicts if v.distance_m < dlo and v.side_px > 0]
-    far = [v for v in verdicts if v.distance_m > dhi]
+    too_far = [v for v in verdicts if v.distance_m > dhi]
     if near:
         d = dlo - min(v.distance_m for v in near)
         fixes.append(f"via-point(s) {_ranges([v.index for v in near])}: the marker is closer "
                      f"than {dlo:g} m: move the camera {1000 * d:.0f} mm back along its "
                      "optical axis (base_T_camera; camera_T_task's z grows by as much)")
-    if far:
-        d = max(v.distance_m for v in far) - dhi
-        fixes.append(f"via-point(s) {_ranges([v.index for v in far])}: the marker is farther "
+    if too_far:
+        d = max(v.distance_m for v in too_far) - dhi
+        fixes.append(f"via-point(s) {_ranges([v.index for v in too_far])}: the marker is farther "
                      f"than {dhi:g} m: move the camera {1000 * d:.0f} mm toward the task "
                      "(base_T_camera; camera_T_task's z shrinks by as much)")
     return fixes

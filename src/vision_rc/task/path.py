@@ -222,7 +222,8 @@ def _steps(rows: FloatArray, space: PathSpace) -> FloatArray:
     dp = np.linalg.norm(nxt[:, :3] - rows[:, :3], axis=1)
     R = Rotation.from_rotvec(rows[:, 3:])
     dr = (Rotation.from_rotvec(nxt[:, 3:]) * R.inv()).magnitude()
-    return np.hypot(dp, ROTATION_LENGTH_M * dr)
+    step: FloatArray = np.hypot(dp, ROTATION_LENGTH_M * dr)
+    return step
 
 
 def load_path_file(path: str | Path, *, degree: int = 3, r: int | None = None,
