@@ -137,19 +137,19 @@ def link_visuals(urdf: str | Path) -> tuple[dict[str, tuple[Primitive, ...]], tu
                 raise ConfigError(f"{where}: no <geometry> shape (box, cylinder, sphere or "
                                   "mesh)")
             pose = _origin(visual, where)
-            color = _rgba(visual.find("material"), named, where)
+            rgba = _rgba(visual.find("material"), named, where)
             if shape.tag == "box":
                 size = _positive(_floats(shape.get("size"), 3, (), f"{where} box size"), where)
-                prims.append(Primitive(PrimitiveKind.CUBE, pose, size, color))
+                prims.append(Primitive(PrimitiveKind.CUBE, pose, size, rgba))
             elif shape.tag == "cylinder":
                 r = _floats(shape.get("radius"), 1, (), f"{where} cylinder radius")[0]
                 h = _floats(shape.get("length"), 1, (), f"{where} cylinder length")[0]
                 size = _positive(np.array([2 * r, 2 * r, h]), where)
-                prims.append(Primitive(PrimitiveKind.CYLINDER, pose, size, color))
+                prims.append(Primitive(PrimitiveKind.CYLINDER, pose, size, rgba))
             elif shape.tag == "sphere":
                 r = _floats(shape.get("radius"), 1, (), f"{where} sphere radius")[0]
                 size = _positive(np.full(3, 2 * r), where)
-                prims.append(Primitive(PrimitiveKind.SPHERE, pose, size, color))
+                prims.append(Primitive(PrimitiveKind.SPHERE, pose, size, rgba))
             elif shape.tag == "mesh":
                 uri = str(shape.get("filename", ""))
                 scale = _positive(_floats(shape.get("scale"), 3, (1.0, 1.0, 1.0),
@@ -163,7 +163,7 @@ def link_visuals(urdf: str | Path) -> tuple[dict[str, tuple[Primitive, ...]], tu
                         f"{', '.join(MESH_MEDIA_TYPES)}") + " -- left out of the scene")
                     continue
                 # an STL has no materials of its own: paint it the URDF's colour
-                prims.append(Primitive(PrimitiveKind.MODEL, pose, scale, color,
+                prims.append(Primitive(PrimitiveKind.MODEL, pose, scale, rgba,
                                        data=file.read_bytes(), media_type=media,
                                        override_color=media == "model/stl"))
             else:
