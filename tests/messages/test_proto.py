@@ -94,7 +94,32 @@ def test_a_log_written_before_the_proto_decodes_to_the_values_it_was_written_wit
     assert tracker[0].quality == 0.9871911833945086
 
 
-def test_the_schema_records_of_an_old_log_are_the_ones_written_now():
+def fields_of(schema: bytes) -> dict[tuple[str, str, str], tuple[int, int, int, str]]:
+    """``(file, message, field) -> (number, type, label, type name)`` of a schema record."""
+    from google.protobuf.descriptor_pb2 import FileDescriptorSet
+
+    fds = FileDescriptorSet.FromString(schema)
+    out = {}
+    for file in fds.file:
+        for message in file.message_type:
+            for f in message.field:
+                out[(file.name, message.name, f.name)] = (f.number, f.type, f.label,
+                                                          f.type_name)
+    return out
+
+
+def test_the_schema_records_written_now_keep_every_field_of_an_old_log():
+    """Fields are only ever added (the .proto's rule): every field an old log's schema
+    record names is in today's record, with its number and type, so Foxglove decodes the
+    old log with either."""
     schemas, _ = read_log(DATA / "cell_n12.mcap")
     for name, data in schemas.items():
-        assert m.schema_data(name) == data, f"schema of {name} changed"
+        now, then = fields_of(m.schema_data(name)), fields_of(data)
+        assert {k: now.get(k) for k in then} == then, f"schema of {name} changed a field"
+
+
+def test_a_setpoint_chunk_gained_its_authentication_fields_with_new_numbers():
+    numbers = {f.name: f.number for f in m.SetpointChunkMsg.DESCRIPTOR.fields}
+    assert numbers == {"start_sample": 1, "sample_period_ns": 2, "n_samples": 3,
+                       "n_joints": 4, "positions": 5, "cycle": 6, "knot": 7, "seq": 8,
+                       "run_id": 9, "tag": 10}

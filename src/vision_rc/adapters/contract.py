@@ -1,9 +1,14 @@
-"""The robot-adapter contract, v1, as constants (docs/robot-adapter.md is the prose).
+"""The robot-adapter contract, v2, as constants (docs/robot-adapter.md is the prose).
 
 A robot adapter is the process in the robot role of a cell: it consumes
 ``robot/setpoints`` and publishes ``robot/joint_states`` and ``sim/status``, and it holds
 the liveliness token ``@alive/sim``. Our simulator (:mod:`vision_rc.services.sim`) is one,
 :mod:`vision_rc.adapters.kinematic` is the reference one a team copies for its robot.
+
+v2 adds authentication (:mod:`vision_rc.wire.auth`): given the run secret, an adapter
+executes only chunks signed by the cell's own rc and refuses the rest as
+:attr:`Refusal.UNSIGNED`, :attr:`Refusal.OTHER_RUN`, :attr:`Refusal.AUTH` or
+:attr:`Refusal.REPLAYED`.
 """
 
 from __future__ import annotations
@@ -20,7 +25,7 @@ __all__ = [
 ]
 
 #: the version docs/robot-adapter.md describes
-CONTRACT_VERSION: Final = 1
+CONTRACT_VERSION: Final = 2
 #: the liveliness token of the robot role (``vrc/<cell>/@alive/sim``): the rc waits for it
 ROBOT_TOKEN: Final = "sim"
 #: while it has no setpoint to run, an adapter repeats its ``sim/status`` at least this often
@@ -42,3 +47,12 @@ class Refusal(StrEnum):
     LIMITS = "limits"
     #: wholly before the next sample needed: a resend or a late chunk, dropped (not an error)
     REPEATED_OR_LATE = "repeated_or_late"
+    # v2, checked first (the values of vision_rc.wire.auth.AuthFailure):
+    #: no authentication tag (an adapter given the run secret takes signed chunks only)
+    UNSIGNED = "unsigned"
+    #: signed for another run: its ``run_id`` is not this run's
+    OTHER_RUN = "other_run"
+    #: the tag does not match the chunk's bytes under the run's key: forged or altered
+    AUTH = "auth"
+    #: a sequence number not above the last one taken: a signed chunk sent again
+    REPLAYED = "replayed"

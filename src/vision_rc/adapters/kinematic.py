@@ -1,13 +1,14 @@
 """The reference robot adapter: a robot that is exactly where its setpoints put it.
 
-It implements the robot-adapter contract v1 (docs/robot-adapter.md) with no physics, so
+It implements the robot-adapter contract v2 (docs/robot-adapter.md) with no physics, so
 it is short enough to copy: a team writing the driver of its own robot keeps the wire
 side (:class:`KinematicAdapter`) and the buffer with its refusal rules, and replaces the
 four robot methods of :class:`KinematicRobot` (:meth:`~KinematicRobot.apply`,
 :meth:`~KinematicRobot.hold`, :meth:`~KinematicRobot.measured`,
 :meth:`~KinematicRobot.stamp_ns`) by calls to the robot's controller.
 
-- consumes ``robot/setpoints``: each chunk is checked whole (decode, sample period,
+- consumes ``robot/setpoints``: each chunk is checked whole (decode; given the run
+  secret ``--secret-file``, its tag, run id and sequence number; sample period,
   continuity, the URDF's position and velocity limits; after an underrun it must start
   at the held setpoint) and either buffered or refused with a counted
   :class:`~vision_rc.adapters.contract.Refusal`;
@@ -39,8 +40,9 @@ from vision_rc.adapters.contract import ROBOT_TOKEN, STATUS_HEARTBEAT_S, Refusal
 from vision_rc.config.launch import LaunchFile
 from vision_rc.errors import DecodeError
 from vision_rc.kinematics import RobotModel
-from vision_rc.services.base import base_parser, serve
+from vision_rc.services.base import add_secret_arguments, base_parser, run_secret, serve
 from vision_rc.wire import messages as msg
+from vision_rc.wire.auth import AUTH_DETAIL, ChunkVerifier, RunSecret
 from vision_rc.wire.status import Health, Mode
 from vision_rc.wire.transport import Transport
 
@@ -79,6 +81,9 @@ class KinematicRobot:
         self.underruns = 0
         self.refused: Counter[str] = Counter()
 
+    #: checks each chunk's tag, run id and sequence number (v2); None: ``--insecure``
+    verifier: ChunkVerifier | None = None
+
     @property
     def next_sample(self) -> int:
         """The sample the next chunk must start at (or overlap)."""
@@ -94,6 +99,11 @@ class KinematicRobot:
             chunk = msg.SetpointChunk.decode(payload)
         except DecodeError as exc:
             return self._refuse(Refusal.DECODE, str(exc))
+        if self.verifier is not None:
+            failure = self.verifier.check(payload, chunk)
+            if failure is not None:
+                return self._refuse(Refusal(failure), f"chunk at sample {chunk.start_sample}, "
+                                    f"seq {chunk.seq}: {AUTH_DETAIL[failure]}")
         q = chunk.positions
         if q.shape[1] != self.model.nq:
             return self._refuse(Refusal.DECODE, f"{q.shape[1]} joints; the robot has "
@@ -237,11 +247,14 @@ class KinematicAdapter:
 
 def run(launch: LaunchFile, transport: Transport, stop: threading.Event, *,
         rate_hz: float = 50.0, token: str = ROBOT_TOKEN,
-        robot_type: type[KinematicRobot] = KinematicRobot) -> int:
+        robot_type: type[KinematicRobot] = KinematicRobot,
+        secret: RunSecret | None = None) -> int:
+    """The adapter loop; with ``secret`` only chunks signed under it are executed."""
     cfg = launch.cell_config
     model = RobotModel(cfg.urdf, cfg.flange_link)
     home = model.check_q(cfg.home if cfg.home is not None else np.zeros(model.nq), "home")
     robot = robot_type(model, round(cfg.Ts * 1e9), home)
+    robot.verifier = ChunkVerifier(secret) if secret is not None else None
     adapter = KinematicAdapter(robot, transport, Mode(cfg.mode), rate_hz, cfg.N)
     transport.declare_alive(token)  # after the subscriber: nothing sent to it is lost
     log.info("kinematic adapter ready: %s, Ts = %d ns, joint states every %d samples, "
@@ -255,6 +268,7 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event, *,
 def parser() -> argparse.ArgumentParser:
     p = base_parser("adapter", __doc__.splitlines()[0])
     p.prog = "vision-rc adapter serve"
+    add_secret_arguments(p)
     p.add_argument("--rate", type=float, default=50.0, dest="rate_hz",
                    help="joint states per second of the robot's clock (default 50)")
     p.add_argument("--token", default=ROBOT_TOKEN,
@@ -263,7 +277,8 @@ def parser() -> argparse.ArgumentParser:
 
 
 def _options(args: argparse.Namespace) -> dict[str, Any]:
-    return {"rate_hz": args.rate_hz, "token": args.token}
+    return {"rate_hz": args.rate_hz, "token": args.token,
+            "secret": run_secret(args, "adapter")}
 
 
 def main(argv: Sequence[str] | None = None,

@@ -1,4 +1,4 @@
-"""``vision-rc adapter``: the robot-adapter contract v1 (docs/robot-adapter.md).
+"""``vision-rc adapter``: the robot-adapter contract v2 (docs/robot-adapter.md).
 
 ``vision-rc adapter check --entry ENDPOINT --cell NAME [--launch-file F] [--json]`` runs
 a conformance check against a live adapter (our sim, the reference adapter, a team's
@@ -6,6 +6,10 @@ driver) and prints one row per check: verdict, what was measured, what was expec
 Every wait is bounded (``--timeout`` each, ``--startup-timeout`` for the token) and a
 failed wait says what it waited for. The robot is moved by one joint, a small amount,
 along a smooth profile far inside its limits, and brought back to where it started.
+The check signs its chunks with the run secret it is given (``--secret-file``, or
+``VISION_RC_SECRET_FILE``), the one the adapter was started with, and puts one chunk
+signed with another key, which must be refused as ``auth``; without a secret it sends
+unsigned chunks (for an adapter started ``--insecure``) and skips that line.
 Exit code 0 when every check passes, 1 when one fails, 2 for bad arguments.
 
 ``vision-rc adapter serve [ARGS]`` runs the reference adapter
@@ -41,6 +45,7 @@ from vision_rc.config.launch import DEFAULT_LAUNCH_FILE, load_launch_file
 from vision_rc.errors import ConfigError, DecodeError
 from vision_rc.kinematics import RobotModel
 from vision_rc.wire import messages as msg
+from vision_rc.wire.auth import SECRET_ENV, ChunkSigner, RunSecret, secret_path
 from vision_rc.wire.status import Health, Mode
 from vision_rc.wire.transport import TransportConfig, ZenohTransport
 
@@ -79,6 +84,7 @@ class Check(StrEnum):
     LIMITS = "limit chunk refused"
     SAMPLE_PERIOD = "sample period refused"
     GAP = "gap refused"
+    FORGED = "a forged chunk is refused"
     RESUME = "resume after underrun"
     KNOT = "status knot"
     LIVELINESS_END = "liveliness at end"
@@ -146,10 +152,13 @@ class Conformance:
     def __init__(self, probe: Probe, model: RobotModel, Ts_ns: int, knot_samples: int,
                  home: FloatArray | None, mode: Mode, *, tolerance: float = 0.03,
                  timeout: float = 10.0, startup_timeout: float = 60.0, token: str = ROBOT_TOKEN,
-                 joint: int | None = None) -> None:
+                 joint: int | None = None, secret: RunSecret | None = None) -> None:
         self.probe, self.model, self.Ts_ns, self.home, self.mode = probe, model, Ts_ns, home, mode
         self.tolerance, self.timeout, self.startup_timeout = tolerance, timeout, startup_timeout
         self.token = token
+        #: signs every chunk with the adapter's run secret; None: unsigned (``--insecure``)
+        self.signer = ChunkSigner(secret) if secret is not None else None
+        self.secret = secret
         self.Ts = Ts_ns * 1e-9
         self.N = knot_samples
         lim = model.limits
@@ -192,13 +201,16 @@ class Conformance:
         return dict(s.refused) if s is not None else {}
 
     def _send(self, rows: FloatArray, start: int | None = None,
-              period_ns: int | None = None) -> tuple[int, int]:
-        """Put one chunk; returns (start, index of the first status after it)."""
+              period_ns: int | None = None, signer: ChunkSigner | None = None
+              ) -> tuple[int, int]:
+        """Put one chunk (signed by ``signer``, else by the check's own signer, if any);
+        returns (start, index of the first status after it)."""
         with self.probe.cond:
             seen = len(self.probe.statuses)
         start = self._next_start() if start is None else start
-        self.probe.setpoints.put(msg.SetpointChunk(
-            start, period_ns or self.Ts_ns, np.asarray(rows, dtype=float)).encode())
+        chunk = msg.SetpointChunk(start, period_ns or self.Ts_ns, np.asarray(rows, dtype=float))
+        signer = signer or self.signer
+        self.probe.setpoints.put(signer.sign(chunk) if signer is not None else chunk.encode())
         return start, seen
 
     def _await_chunk(self, start: int, rows: FloatArray, seen: int,
@@ -436,11 +448,11 @@ class Conformance:
                                measured, expected)
 
     def _refusal(self, check: Check, reason: Refusal, rows: FloatArray, start: int | None,
-                 period_ns: int | None, what: str) -> None:
+                 period_ns: int | None, what: str, signer: ChunkSigner | None = None) -> None:
         held = self._last_row()
         before = self._refused()
         end_before = self._next_start()
-        start, seen = self._send(rows, start, period_ns)
+        start, seen = self._send(rows, start, period_ns, signer)
         got = self.probe.wait(lambda: any(s.refused.get(reason, 0) > before.get(reason, 0)
                                           for s in self.probe.statuses[seen:]), self.timeout)
         time.sleep(WATCH_S if self.mode == Mode.REALTIME else 0.0)
@@ -478,6 +490,21 @@ class Conformance:
         self._refusal(Check.GAP, Refusal.DISCONTINUOUS, rows,
                       self._next_start() + self._samples(100.0), None,
                       "a hold chunk starting 100 s after the next sample needed")
+        self.check_forged(rows)
+
+    def check_forged(self, rows: FloatArray) -> None:
+        """A well-formed hold chunk with this run's id and a fresh sequence number, signed
+        with another key: refused as ``auth`` (contract v2)."""
+        expected = "refused whole, counted as 'auth', the robot does not move"
+        if self.secret is None or self.signer is None:
+            self._skip(Check.FORGED, f"not checked: no --secret-file (nor ${SECRET_ENV}); the "
+                       "chunks went unsigned", expected)
+            return
+        forger = ChunkSigner(RunSecret(self.secret.run_id, RunSecret.new().key))
+        forger.seq = self.signer.seq  # above every seq taken: only the key is wrong
+        self._refusal(Check.FORGED, Refusal.AUTH, rows, None, None,
+                      "a hold chunk of this run, the next sequence number, another key",
+                      forger)
 
     def check_resume(self) -> None:
         rows = self._ramp_to(self.q0, MOVE_S)
@@ -569,6 +596,10 @@ def _check_parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout", type=float, default=10.0, help="bound of each wait, s")
     p.add_argument("--startup-timeout", type=float, default=60.0,
                    help="how long to wait for the liveliness token, s")
+    p.add_argument("--secret-file", type=Path, metavar="PATH",
+                   help="the run secret the adapter was started with: the check signs its "
+                        f"chunks with it (default ${SECRET_ENV}; without one the chunks go "
+                        "unsigned, for an adapter started --insecure)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     return p
 
@@ -585,6 +616,8 @@ def check(argv: Sequence[str]) -> int:
                                            zenoh_config=args.zenoh_config)
         if args.joint is not None and not 0 <= args.joint < model.nq:
             raise ConfigError(f"--joint {args.joint}: expected 0 .. {model.nq - 1}")
+        path = secret_path(args.secret_file)
+        secret = RunSecret.load(path) if path is not None else None
     except ConfigError as exc:
         print(f"vision-rc adapter check: {exc}", file=sys.stderr)
         return 2
@@ -593,7 +626,7 @@ def check(argv: Sequence[str]) -> int:
         conformance = Conformance(Probe(transport), model, round(cfg.Ts * 1e9), cfg.N, home,
                                   mode, tolerance=args.tolerance, timeout=args.timeout,
                                   startup_timeout=args.startup_timeout, token=args.token,
-                                  joint=args.joint)
+                                  joint=args.joint, secret=secret)
         rows = conformance.run()
     passed = all(r.verdict != Outcome.FAIL for r in rows)
     if args.json:

@@ -5,6 +5,11 @@ A service module has ``main(argv) -> int`` (parses arguments, loads the launch f
 :class:`~vision_rc.wire.transport.Transport`). :func:`serve` connects the two: it installs
 SIGINT/SIGTERM handlers that set ``stop``, opens the zenoh session as a context manager
 and returns the exit code (0 on a clean stop, 2 for bad configuration, 1 for a fault).
+
+The services that command or move the robot (the rc, the sim, a robot adapter) take the
+run secret (:mod:`vision_rc.wire.auth`) with :func:`add_secret_arguments`: without
+``--secret-file`` or ``VISION_RC_SECRET_FILE`` they refuse to start (exit 2) unless
+``--insecure`` says to send or take unsigned chunks.
 """
 
 from __future__ import annotations
@@ -28,10 +33,12 @@ from vision_rc.config.launch import (
     with_cli_overrides,
 )
 from vision_rc.errors import ConfigError, FaultError
+from vision_rc.wire.auth import SECRET_ENV, SECRET_FILE_NAME, RunSecret, secret_path
 from vision_rc.wire.status import Mode
 from vision_rc.wire.transport import AliveSet, Publisher, Transport, ZenohTransport
 
-__all__ = ["ServiceContext", "base_parser", "configure_logging", "serve", "wait_for_consumers"]
+__all__ = ["ServiceContext", "add_secret_arguments", "base_parser", "configure_logging",
+           "run_secret", "serve", "wait_for_consumers"]
 
 log = logging.getLogger(__name__)
 
@@ -71,6 +78,31 @@ def base_parser(service: str, description: str) -> argparse.ArgumentParser:
                              "consumers (replays, tests)")
     parser.add_argument("--log-level", default="INFO")
     return parser
+
+
+def add_secret_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--secret-file`` and ``--insecure`` (the rc and the robot's side)."""
+    parser.add_argument("--secret-file", type=Path, metavar="PATH",
+                        help=f"the run secret that signs robot/setpoints (launch writes "
+                             f"{SECRET_FILE_NAME}, mode 0600, in the run folder; default: "
+                             f"${SECRET_ENV})")
+    parser.add_argument("--insecure", action="store_true",
+                        help="no run secret: send, or take, unsigned setpoint chunks from "
+                             "anybody on the cell's zenoh (tests, replays; never a real robot)")
+
+
+def run_secret(args: argparse.Namespace, service: str) -> RunSecret | None:
+    """The run secret ``args`` name, or None with ``--insecure``; ConfigError if neither."""
+    path = secret_path(args.secret_file)
+    if path is not None:
+        return RunSecret.load(path)
+    if args.insecure:
+        log.warning("%s: --insecure: setpoint chunks are not authenticated; any process on "
+                    "the cell's zenoh can move the robot", service)
+        return None
+    raise ConfigError(f"{service}: no run secret; give --secret-file PATH (launch writes "
+                      f"{SECRET_FILE_NAME} in the run folder) or set {SECRET_ENV}, or "
+                      "--insecure to use unsigned setpoint chunks")
 
 
 def load_from_args(args: argparse.Namespace) -> LaunchFile:

@@ -119,6 +119,8 @@ __all__ = [
     "MAX_IMAGE_SIDE",
     "MAX_POSITION_M",
     "MAX_REASON_LEN",
+    "MAX_RUN_ID_BYTES",
+    "MAX_TAG_BYTES",
     "RC_CONTROL_POINTS",
     "RC_DESIRED_POSE",
     "RC_STATUS",
@@ -168,6 +170,11 @@ __all__ = [
 
 # ---------------------------------------------------------------------------- robot
 
+#: the longest ``run_id`` and ``tag`` a setpoint chunk may carry (bytes)
+MAX_RUN_ID_BYTES: Final = 64
+MAX_TAG_BYTES: Final = 64
+
+
 @dataclass(frozen=True)
 class JointStates:
     """Joint positions (rad) and velocities (rad/s) at ``stamp_ns`` (foxglove.JointStates)."""
@@ -210,6 +217,11 @@ class SetpointChunk:
     ``positions`` is (n_samples, n_joints) rad, one row per controller period
     ``sample_period_ns``. ``knot`` is the knot span the chunk starts (start_sample / N) and
     ``cycle`` the rc cycle it belongs to (-1 during the lead-in).
+
+    ``seq``, ``run_id`` and ``tag`` authenticate it (contract v2,
+    :mod:`vision_rc.wire.auth`): 0, ``b""`` and ``b""`` in an unsigned chunk. ``encode``
+    writes the tag last, so the bytes before it are what the tag covers; a chunk is
+    signed by :meth:`vision_rc.wire.auth.ChunkSigner.sign`, never by setting ``tag`` here.
     """
 
     start_sample: int
@@ -217,6 +229,9 @@ class SetpointChunk:
     positions: FloatArray
     cycle: int = -1
     knot: int = 0
+    seq: int = 0
+    run_id: bytes = b""
+    tag: bytes = b""
 
     def encode(self) -> bytes:
         q = np.asarray(self.positions, dtype=np.float64)
@@ -227,7 +242,8 @@ class SetpointChunk:
             raise ValueError("sample_period_ns must be > 0 and start_sample >= 0")
         msg = SetpointChunkMsg(start_sample=self.start_sample,
                                sample_period_ns=self.sample_period_ns, n_samples=q.shape[0],
-                               n_joints=q.shape[1], cycle=self.cycle, knot=self.knot)
+                               n_joints=q.shape[1], cycle=self.cycle, knot=self.knot,
+                               seq=self.seq, run_id=self.run_id, tag=self.tag)
         cast(Any, msg).positions.extend(q.ravel().tolist())
         return serialize(msg)
 
@@ -247,8 +263,13 @@ class SetpointChunk:
         finite(q, f"{ROBOT_SETPOINTS} positions")
         if np.any(np.abs(q) > 100.0):
             raise DecodeError(f"{ROBOT_SETPOINTS}: joint setpoints beyond 100 rad")
+        run_id, tag = bytes(msg.run_id), bytes(msg.tag)
+        if len(run_id) > MAX_RUN_ID_BYTES or len(tag) > MAX_TAG_BYTES:
+            raise DecodeError(f"{ROBOT_SETPOINTS}: run_id of {len(run_id)} bytes, tag of "
+                              f"{len(tag)}; expected at most {MAX_RUN_ID_BYTES} and "
+                              f"{MAX_TAG_BYTES}")
         return cls(int(msg.start_sample), int(msg.sample_period_ns), q, int(msg.cycle),
-                   int(msg.knot))
+                   int(msg.knot), int(msg.seq), run_id, tag)
 
 
 # -------------------------------------------------------------------------- errors

@@ -76,13 +76,14 @@ from pathlib import Path
 from typing import Any
 
 from vision_rc.config.launch import LaunchFile
-from vision_rc.services.base import base_parser, serve
+from vision_rc.services.base import add_secret_arguments, base_parser, run_secret, serve
 from vision_rc.services.rc.gate import OutlierGate
 from vision_rc.services.rc.limits import SetpointLimits
 from vision_rc.services.rc.loop import RcLoop
 from vision_rc.services.rc.state import CycleStats
 from vision_rc.services.rc.stream import LEAD_IN_SPEED
 from vision_rc.services.rc.workspace import WorkspaceRC
+from vision_rc.wire.auth import RunSecret
 from vision_rc.wire.transport import Transport
 
 __all__ = ["LEAD_IN_SPEED", "CycleStats", "OutlierGate", "RcLoop", "SetpointLimits",
@@ -91,9 +92,10 @@ __all__ = ["LEAD_IN_SPEED", "CycleStats", "OutlierGate", "RcLoop", "SetpointLimi
 
 def run(launch: LaunchFile, transport: Transport, stop: threading.Event, *,
         lookahead: int = 2, learned: Path | None = None, learning: bool | None = None,
-        save: Path | None = None) -> int:
+        save: Path | None = None, secret: RunSecret | None = None) -> int:
     """The service loop; ``learned``, ``learning`` and ``save`` override the launch
-    file's ``[rc] learned``, ``learning`` and ``save_learned``."""
+    file's ``[rc] learned``, ``learning`` and ``save_learned``; with ``secret`` every
+    chunk is signed (None: unsigned, as ``--insecure`` and the in-memory cell)."""
     changes: dict[str, Any] = {}
     if learned is not None:
         changes["learned"] = learned
@@ -104,7 +106,7 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event, *,
     if changes:
         launch = dataclasses.replace(launch, safety=dataclasses.replace(launch.safety,
                                                                         **changes))
-    loop = RcLoop(launch, transport, stop, lookahead=lookahead)
+    loop = RcLoop(launch, transport, stop, lookahead=lookahead, secret=secret)
     if not loop.open():
         return 0
     loop.begin()
@@ -116,11 +118,13 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event, *,
 
 def _options(args: argparse.Namespace) -> dict[str, Any]:
     return {"lookahead": args.lookahead, "learned": args.learned,
-            "learning": False if args.no_learning else None, "save": args.save_learned}
+            "learning": False if args.no_learning else None, "save": args.save_learned,
+            "secret": run_secret(args, "rc")}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = base_parser("rc", __doc__.splitlines()[0] if __doc__ else "rc")
+    add_secret_arguments(parser)
     parser.add_argument("--lookahead", type=int, default=2,
                         help="realtime: knots of setpoints kept ahead of the sim")
     parser.add_argument("--learned", type=Path, metavar="PATH",

@@ -10,6 +10,10 @@ errors have arrived and brings the robot back to the path after an underrun
 
 A sim whose liveliness token is gone gets nothing until it is back (then the recent
 chunks go out again); a tracker that is gone freezes learning until it is back.
+
+Given the run secret every chunk put is signed (:class:`~vision_rc.wire.auth.ChunkSigner`),
+a resend too, with a sequence number of its own, so the robot takes a resend and refuses a
+replay (docs/robot-adapter.md "Authentication").
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from vision_rc.errors import DecodeError
 from vision_rc.services.base import wait_for_consumers
 from vision_rc.services.rc.workspace import WorkspaceRC
 from vision_rc.wire import messages as msg
+from vision_rc.wire.auth import ChunkSigner, RunSecret
 from vision_rc.wire.status import Fault, Health, Mode
 from vision_rc.wire.transport import AliveSet, Transport
 
@@ -38,12 +43,13 @@ log = logging.getLogger("vision_rc.services.rc")
 FloatArray = NDArray[np.float64]
 
 
-def chunk_message(rc: WorkspaceRC, start: int, q: FloatArray, path: bool = True) -> bytes:
+def chunk_message(rc: WorkspaceRC, start: int, q: FloatArray,
+                  path: bool = True) -> msg.SetpointChunk:
     """``path=False``: a chunk that is not a knot span of the path (a re-entry), cycle -1."""
     knot = start // rc.N
     first = rc.schedule.first_cyclic_knot
     cycle = (knot - first) // rc.n if path and knot >= first else -1
-    return msg.SetpointChunk(start, rc.Ts_ns, q, cycle, knot).encode()
+    return msg.SetpointChunk(start, rc.Ts_ns, q, cycle, knot)
 
 
 class RcLoop:
@@ -56,8 +62,10 @@ class RcLoop:
     """
 
     def __init__(self, launch: LaunchFile, transport: Transport, stop: threading.Event, *,
-                 lookahead: int = 2) -> None:
+                 lookahead: int = 2, secret: RunSecret | None = None) -> None:
         self.launch = launch
+        #: signs every chunk put; None: unsigned chunks (``--insecure``, the in-memory cell)
+        self.signer = ChunkSigner(secret) if secret is not None else None
         self.stop = stop
         self.lookahead = lookahead
         self.rc = WorkspaceRC(launch)
@@ -234,7 +242,7 @@ class RcLoop:
                      "from knot %d)", knot, len(recent),
                      recent[0].start // rc.N if recent else knot)
             for c in recent:
-                self.pubs[msg.ROBOT_SETPOINTS].put(c.payload)
+                self.put_chunk(c.chunk)
         self.sim_lost = gone
         return gone
 
@@ -258,15 +266,15 @@ class RcLoop:
             if state.message == msg.SIM_WAITING and state.buffer_end < rc.sent_end:
                 # only what went out over a second ago: not a chunk still on its way
                 now = time.monotonic()
-                lost = [c.payload for c in rc.history
+                lost = [c.chunk for c in rc.history
                         if c.start + len(c.q) > state.buffer_end and now - c.sent > 1.0]
                 if not lost:
                     continue
                 log.warning("the sim waits at sample %d for setpoints sent up to sample %d "
                             "(lost in transport): %d chunks resent", state.buffer_end,
                             rc.sent_end, len(lost))
-                for payload in lost:
-                    self.pubs[msg.ROBOT_SETPOINTS].put(payload)
+                for chunk in lost:
+                    self.put_chunk(chunk)
 
     def read_sim_status(self) -> None:
         """Realtime: the sim's latest status; an underrun or its end goes to the rc."""
@@ -303,13 +311,19 @@ class RcLoop:
     def publish(self, start: int, q: FloatArray, path: bool = True) -> None:
         rc = self.rc
         knot = start // rc.N
-        payload = chunk_message(rc, start, q, path)
-        rc.remember(start, q, payload)
-        self.pubs[msg.ROBOT_SETPOINTS].put(payload)
+        chunk = chunk_message(rc, start, q, path)
+        rc.remember(start, q, chunk)
+        self.put_chunk(chunk)
         stamp = start * rc.Ts_ns
         self.pubs[msg.RC_DESIRED_POSE].put(
             msg.PoseStamped(stamp, "base", rc.last_desired).encode())
         self.publish_status(stamp, knot)
+
+    def put_chunk(self, chunk: msg.SetpointChunk) -> None:
+        """One put of ``chunk`` on ``robot/setpoints``: signed with the next sequence
+        number, or unsigned without a run secret."""
+        payload = self.signer.sign(chunk) if self.signer is not None else chunk.encode()
+        self.pubs[msg.ROBOT_SETPOINTS].put(payload)
 
     # ---------------------------------------------------------------- the end
 

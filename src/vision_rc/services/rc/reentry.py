@@ -29,9 +29,9 @@ FloatArray = NDArray[np.float64]
 class Reentry(SetpointStream):
     """The chunks handed out (to resend and to hold), the windows off the path, re-entry."""
 
-    def remember(self, start_sample: int, q: FloatArray, payload: bytes) -> None:
+    def remember(self, start_sample: int, q: FloatArray, chunk: msg.SetpointChunk) -> None:
         """Keep a chunk handed to the sim: what it holds after an underrun, what to resend."""
-        self.history.append(SentChunk(start_sample, q, payload, time.monotonic()))
+        self.history.append(SentChunk(start_sample, q, chunk, time.monotonic()))
         self.sent_end = max(self.sent_end, start_sample + len(q))
 
     def _setpoint_at(self, sample: int) -> FloatArray | None:

@@ -23,6 +23,7 @@ from vision_rc.core.bspline import fir_coefficients
 from vision_rc.services.rc.gate import OutlierGate
 from vision_rc.services.rc.limits import SetpointLimits
 from vision_rc.transforms import invert
+from vision_rc.wire import messages as msg
 from vision_rc.wire.status import Health, ReportList
 
 if TYPE_CHECKING:
@@ -43,7 +44,7 @@ class SentChunk(NamedTuple):
 
     start: int  #: its first sample
     q: FloatArray  #: (k, nq) rad
-    payload: bytes  #: as it went on the wire
+    chunk: msg.SetpointChunk  #: unsigned: each put (a resend too) is signed anew
     sent: float  #: time.monotonic() when it went out
 
 
@@ -152,7 +153,7 @@ class RcState:
         self.frozen_reason = ""
         self.cycle_errors: defaultdict[int, list[float]] = defaultdict(list)
         self.report = StatusReport()
-        #: chunks handed out: (start sample, setpoints, wire bytes, monotonic time sent)
+        #: chunks handed out: (start sample, setpoints, the chunk, monotonic time sent)
         self.history: deque[SentChunk] = deque(maxlen=2 * self.n + 8)
         self.sent_end = 0  # the first sample after every chunk handed out
         self.untrusted: list[tuple[int, int]] = []  # [from, to) samples off the path

@@ -31,7 +31,7 @@ class Count(_message.Message):
     def __init__(self, reason: _Optional[str] = ..., count: _Optional[int] = ...) -> None: ...
 
 class SetpointChunk(_message.Message):
-    __slots__ = ("start_sample", "sample_period_ns", "n_samples", "n_joints", "positions", "cycle", "knot")
+    __slots__ = ("start_sample", "sample_period_ns", "n_samples", "n_joints", "positions", "cycle", "knot", "seq", "run_id", "tag")
     START_SAMPLE_FIELD_NUMBER: _ClassVar[int]
     SAMPLE_PERIOD_NS_FIELD_NUMBER: _ClassVar[int]
     N_SAMPLES_FIELD_NUMBER: _ClassVar[int]
@@ -39,6 +39,9 @@ class SetpointChunk(_message.Message):
     POSITIONS_FIELD_NUMBER: _ClassVar[int]
     CYCLE_FIELD_NUMBER: _ClassVar[int]
     KNOT_FIELD_NUMBER: _ClassVar[int]
+    SEQ_FIELD_NUMBER: _ClassVar[int]
+    RUN_ID_FIELD_NUMBER: _ClassVar[int]
+    TAG_FIELD_NUMBER: _ClassVar[int]
     start_sample: int
     sample_period_ns: int
     n_samples: int
@@ -46,7 +49,10 @@ class SetpointChunk(_message.Message):
     positions: _containers.RepeatedScalarFieldContainer[float]
     cycle: int
     knot: int
-    def __init__(self, start_sample: _Optional[int] = ..., sample_period_ns: _Optional[int] = ..., n_samples: _Optional[int] = ..., n_joints: _Optional[int] = ..., positions: _Optional[_Iterable[float]] = ..., cycle: _Optional[int] = ..., knot: _Optional[int] = ...) -> None: ...
+    seq: int
+    run_id: bytes
+    tag: bytes
+    def __init__(self, start_sample: _Optional[int] = ..., sample_period_ns: _Optional[int] = ..., n_samples: _Optional[int] = ..., n_joints: _Optional[int] = ..., positions: _Optional[_Iterable[float]] = ..., cycle: _Optional[int] = ..., knot: _Optional[int] = ..., seq: _Optional[int] = ..., run_id: _Optional[bytes] = ..., tag: _Optional[bytes] = ...) -> None: ...
 
 class PoseError(_message.Message):
     __slots__ = ("stamp_ns", "cycle", "via_index", "error", "quality", "accepted", "reason", "position_norm", "rotation_angle")
