@@ -62,6 +62,7 @@ from vision_rc.config.launch import (
 )
 from vision_rc.errors import ConfigError, DecodeError, VisionRCError
 from vision_rc.wire import messages as msg
+from vision_rc.wire.auth import SECRET_FILE_NAME, RunSecret
 from vision_rc.wire.status import Mode
 from vision_rc.wire.transport import ZenohTransport
 
@@ -127,12 +128,18 @@ class Child:
         return "\n".join(text.rstrip().splitlines()[-lines:])
 
 
+#: the services that sign or check ``robot/setpoints`` with the run secret
+SIGNED_SERVICES = ("sim", "rc")
+
+
 def _service_argv(launch: LaunchFile, spec: ServiceSpec, out: Path,
                   overrides: list[str], mcap_name: str = "run.mcap") -> list[str]:
     argv = [sys.executable, "-m", "vision_rc.apps.cli", "service", spec.name, "--launch-file",
             str(launch.path), *overrides, *spec.args]
     if spec.name == "recorder":
         argv += ["--out", str(out / mcap_name)]
+    if spec.name in SIGNED_SERVICES:  # the run secret (docs/robot-adapter.md, Authentication)
+        argv += ["--secret-file", str(out / SECRET_FILE_NAME)]
     return argv
 
 
@@ -153,6 +160,7 @@ def run(launch: LaunchFile, args: argparse.Namespace, out: Path) -> int:
     cycles = args.cycles if args.cycles is not None else launch.cycles
     overrides = _overrides(args)
     remote = set(args.remote)
+    RunSecret.new().write(out / SECRET_FILE_NAME)  # 0600; read by the rc and the sim
     children = [Child(spec, _service_argv(launch, spec, out, overrides),
                       out / "logs" / f"{spec.name}.log")
                 for spec in launch.services if spec.name not in remote]

@@ -14,7 +14,10 @@ wrong sample period, starts after the next sample the cell needs (a gap), or bre
 joint limit -- whoever sent it. A chunk wholly behind that sample (a resend after the sim
 was away, or a late one) is dropped and counted as ``repeated_or_late``; one that
 overlaps it is taken from that sample on, so an rc that resends its recent chunks
-resynchronises the stream.
+resynchronises the stream. Before all that, given the run secret (``--secret-file``), the
+sim executes only the chunks of its own rc: one unsigned, from another run, forged or
+replayed is refused and counted as ``unsigned``, ``other_run``, ``auth`` or ``replayed``
+(:mod:`vision_rc.wire.auth`, docs/robot-adapter.md "Authentication").
 
 Truth: every ``stride`` samples (a divisor of N near 10 ms) the true marker pose in the
 task frame is compared with the desired path (the periodic interpolating B-spline of
@@ -55,11 +58,18 @@ from scipy.spatial.transform import Rotation
 from vision_rc.config.launch import LaunchFile
 from vision_rc.core.bspline import periodic_control_points, sample_periodic
 from vision_rc.errors import DecodeError, FaultError
-from vision_rc.services.base import base_parser, serve, wait_for_consumers
+from vision_rc.services.base import (
+    add_secret_arguments,
+    base_parser,
+    run_secret,
+    serve,
+    wait_for_consumers,
+)
 from vision_rc.task.path import Task
 from vision_rc.task.schedule import Schedule
 from vision_rc.transforms import invert, pose_error
 from vision_rc.wire import messages as msg
+from vision_rc.wire.auth import AUTH_DETAIL, ChunkVerifier, RunSecret
 from vision_rc.wire.status import Health, Mode
 from vision_rc.wire.transport import Transport
 
@@ -166,14 +176,26 @@ class SimService:
 
     # ---------------------------------------------------------------- setpoints
 
+    #: checks each chunk's tag, run id and sequence number (contract v2); None: --insecure
+    verifier: ChunkVerifier | None = None
+
     def accept(self, payload: bytes) -> bool:
-        """Buffer one chunk; False (and a counted reason) if it is refused."""
+        """Buffer one chunk; False (and a counted reason) if it is refused.
+
+        With a :attr:`verifier` a chunk that is unsigned, from another run, forged or
+        replayed is refused before its setpoints are looked at (:class:`AuthFailure`).
+        """
         from vision_rc.sim.cell import SetpointError
 
         try:
             chunk = msg.SetpointChunk.decode(payload)
         except DecodeError as exc:
             return self._refuse("decode", str(exc))
+        if self.verifier is not None:
+            failure = self.verifier.check(payload, chunk)
+            if failure is not None:
+                return self._refuse(failure, f"chunk at sample {chunk.start_sample}, seq "
+                                    f"{chunk.seq}: {AUTH_DETAIL[failure]}")
         if chunk.sample_period_ns != self.cell.Ts_ns:
             return self._refuse("sample_period", f"chunk sample period {chunk.sample_period_ns}"
                                 f" ns; the cell runs at {self.cell.Ts_ns} ns")
@@ -318,7 +340,10 @@ def camera_faults(launch: LaunchFile) -> CameraFaults:
     return CameraFaults(f.marker_hidden_share, at, bump)
 
 
-def run(launch: LaunchFile, transport: Transport, stop: threading.Event) -> int:
+def run(launch: LaunchFile, transport: Transport, stop: threading.Event, *,
+        secret: RunSecret | None = None) -> int:
+    """The service loop; with ``secret`` only chunks signed under it are executed
+    (None: every well-formed chunk, as ``--insecure`` and the in-memory cell do)."""
     from vision_rc.sim.cell import Cell
 
     cfg = launch.cell_config
@@ -332,6 +357,7 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event) -> int:
     with Cell(cfg, np.random.default_rng(launch.seed), mode=cfg.mode,
               camera_faults=faults) as cell:
         sim = SimService(launch, transport, cell)
+        sim.verifier = ChunkVerifier(secret) if secret is not None else None
         setpoints = transport.subscribe(msg.ROBOT_SETPOINTS)
         transport.declare_alive("sim")
         if wait_for_consumers("sim", launch, transport, stop,
@@ -384,10 +410,11 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event) -> int:
 
 
 def _options(args: argparse.Namespace) -> dict[str, Any]:
-    return {}
+    return {"secret": run_secret(args, "sim")}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = base_parser("sim", __doc__.splitlines()[0])
+    add_secret_arguments(parser)
     return serve("sim", argv, parser, run, _options)
 
