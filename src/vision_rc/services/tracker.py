@@ -5,11 +5,18 @@ Reads ``camera/rgb`` and ``camera/depth`` (paired by time stamp); writes
 ``tracker/pose`` (accepted poses, base frame) and ``tracker/error`` (one per via-point
 frame: the 6-D error, or a refusal with its reason -- the rc leaves refusals out).
 
-Frames at via-point instants (the :class:`~vision_rc.task.schedule.Schedule` says
-which stamps those are) go through a FIFO and every one is measured, by a tracker of
-their own, in order: their errors are a function of the frames alone, run after run.
-Free-running frames go through a ring of one (only the latest is measured, by a second
-tracker) and feed ``tracker/pose`` for display.
+Via-point frames go through a FIFO and every one is measured, by a tracker of their
+own, in order: their errors are a function of the frames alone, run after run. Which
+frames those are the :class:`~vision_rc.task.via_frames.ViaFrameSelector` decides from
+the stamps through the :class:`~vision_rc.task.schedule.Schedule`: the sim's frames at
+the via-point instants, and for a free-running camera the frame nearest each instant
+within ``[tracker] via_tolerance_ms`` of the launch file (default: half the camera's
+frame period, measured from the stamps). A frame off the instant is measured against the
+desired path at its own instant (:class:`~vision_rc.task.desired.DesiredPath`, the
+periodic B-spline through the via-points), and its error is that via-point's error,
+stamped with the via-point's instant (docs/architecture.md §4). Free-running frames go
+through a ring of one (only the latest is measured, by a second tracker) and feed
+``tracker/pose`` for display.
 
 Fault injection (a test knob, off by default: the launch file's ``[faults]
 tracker_outlier_share``): that share of the *accepted* via-point errors is replaced by a
@@ -33,8 +40,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vision_rc.config.launch import LaunchFile
+from vision_rc.config.validate import number, table
 from vision_rc.errors import ConfigError, DecodeError
 from vision_rc.services.base import base_parser, serve, wait_for_consumers
+from vision_rc.task.desired import DesiredPath
+from vision_rc.task.via_frames import ViaFrameSelector, ViaMatch
 from vision_rc.wire import messages as msg
 from vision_rc.wire.transport import Mailbox, Transport
 
@@ -42,7 +52,8 @@ if TYPE_CHECKING:  # the vision stack (cv2) is imported when a tracker is made, 
     from vision_rc.vision.frames import RGBDFrame
     from vision_rc.vision.tracker import TrackerConfig, TrackResult
 
-__all__ = ["FramePairer", "TrackerService", "injected_outlier", "main", "run"]
+__all__ = ["FramePairer", "KnotFrame", "TrackerService", "injected_outlier", "main", "run",
+           "via_tolerance_ns"]
 
 log = logging.getLogger(__name__)
 
@@ -50,6 +61,10 @@ RgbPixels = NDArray[np.uint8]  #: (H, W, 3)
 DepthMetres = NDArray[np.float32]  #: (H, W), 0 = no return
 #: a paired frame: (stamp_ns, rgb, depth)
 FramePair = tuple[int, RgbPixels, DepthMetres]
+#: a via-point frame: (stamp_ns, rgb, depth, its via-point; None: the one at its stamp)
+KnotFrame = tuple[int, RgbPixels, DepthMetres, ViaMatch | None]
+#: a predicate-routed via-point frame (its via-point is the one at its stamp)
+_BY_STAMP = ViaMatch(-1, -1, 0)
 
 
 def tracker_config(launch: LaunchFile) -> TrackerConfig:
@@ -93,14 +108,22 @@ def injected_outlier(seed: int, share: float, cycle: int, via_index: int
 
 
 class FramePairer:
-    """Pairs rgb and depth halves by stamp; routes complete frames to two mailboxes."""
+    """Pairs rgb and depth halves by stamp; routes complete frames to two mailboxes.
 
-    def __init__(self, is_knot: Callable[[int], bool], keep: int = 8) -> None:
-        self._is_knot = is_knot
+    ``selector`` decides which frames are via-point frames (:class:`ViaFrameSelector`:
+    the nearest frame within the tolerance of each via-point instant; they go to
+    ``knot_frames`` with their :class:`ViaMatch`). A plain predicate of the stamp routes
+    the frames it accepts with no match (their via-point is then the one at their stamp).
+    The rest go to ``latest``, a ring of one.
+    """
+
+    def __init__(self, selector: ViaFrameSelector[FramePair] | Callable[[int], bool],
+                 keep: int = 8) -> None:
+        self._selector = selector
         self._halves: OrderedDict[int, dict[str, RgbPixels | DepthMetres]] = OrderedDict()
         self._lock = threading.Lock()
         self._keep = keep
-        self.knot_frames: Mailbox[FramePair] = Mailbox()
+        self.knot_frames: Mailbox[KnotFrame] = Mailbox()
         self.latest: Mailbox[FramePair] = Mailbox(1)
         self.refused: Counter[str] = Counter()
         self.wake = threading.Event()
@@ -138,10 +161,39 @@ class FramePairer:
                     self.refused["unpaired_frame"] += 1
                 return
             del self._halves[stamp]
-        frame: FramePair = (stamp, cast(RgbPixels, entry["rgb"]),
-                            cast(DepthMetres, entry["depth"]))
-        (self.knot_frames if self._is_knot(stamp) else self.latest).put(frame)
-        self.wake.set()
+            frame: FramePair = (stamp, cast(RgbPixels, entry["rgb"]),
+                                cast(DepthMetres, entry["depth"]))
+            if isinstance(self._selector, ViaFrameSelector):
+                decided = self._selector.offer(stamp, frame)
+            else:
+                decided = [(frame, _BY_STAMP if self._selector(stamp) else None)]
+        self._route(decided)
+
+    def flush(self) -> None:
+        """Hand on a frame the selector holds (the camera has gone quiet)."""
+        if isinstance(self._selector, ViaFrameSelector):
+            with self._lock:
+                decided = self._selector.flush()
+            self._route(decided)
+
+    def _route(self, decided: list[tuple[FramePair, ViaMatch | None]]) -> None:
+        for frame, match in decided:
+            if match is None:
+                self.latest.put(frame)
+            else:
+                self.knot_frames.put((*frame, None if match is _BY_STAMP else match))
+        if decided:
+            self.wake.set()
+
+
+def via_tolerance_ns(launch: LaunchFile) -> int | None:
+    """``[tracker] via_tolerance_ms`` of the launch file in ns (None: not set, half the
+    camera's frame period measured from the frames' stamps)."""
+    where = f"{launch.path} [tracker]"
+    settings = table(launch.raw, "tracker", where)
+    if "via_tolerance_ms" not in settings:
+        return None
+    return round(number(settings, "via_tolerance_ms", 0.0, where, 0.0) * 1e6)
 
 
 class TrackerService:
@@ -160,34 +212,70 @@ class TrackerService:
         self.knot_tracker = Tracker(config)
         self.free_tracker = Tracker(config)
         task = launch.task()
+        self.task = task
         self._via = ViaPoint
         self.vias = task.base_T_marker
+        #: the rc's 6-D desired path, for frames taken off a via-point instant
+        self.desired = DesiredPath(task.base_vectors, self.schedule.degree, self.schedule.N)
         self.pose_pub = transport.publisher(msg.TRACKER_POSE)
         self.error_pub = transport.publisher(msg.TRACKER_ERROR)
-        self.pairer = FramePairer(lambda stamp: self.schedule.via_at_stamp(stamp) is not None)
+        try:
+            selector: ViaFrameSelector[FramePair] = ViaFrameSelector(
+                self.schedule, via_tolerance_ns(launch))
+        except ConfigError as exc:
+            raise ConfigError(f"{launch.path} [tracker] via_tolerance_ms: {exc}") from None
+        self.selector = selector
+        self.pairer = FramePairer(selector)
         self.measured = 0
+        #: via-point frames measured off their instant, and the largest |offset| (ns)
+        self.off_instant = 0
+        self.largest_offset_ns = 0
         self.outlier_share = launch.faults.tracker_outlier_share
         self.seed = launch.seed
         self.injected: list[tuple[int, int]] = []
 
-    def frame(self, stamp: int, rgb: RgbPixels, depth: DepthMetres) -> RGBDFrame:
+    def frame(self, stamp: int, rgb: RgbPixels, depth: DepthMetres,
+              match: ViaMatch | None = None) -> RGBDFrame:
         from vision_rc.vision.frames import RGBDFrame
 
-        tag = self.schedule.via_at_stamp(stamp)
+        tag = match.key if match is not None else self.schedule.via_at_stamp(stamp)
         cycle, via = tag if tag is not None else (None, None)
         return RGBDFrame(rgb=np.asarray(rgb), depth=np.asarray(depth),
                          intrinsics=self.intrinsics, stamp_ns=stamp, cycle=cycle,
                          via_index=via)
 
-    def measure_knot(self, item: FramePair) -> msg.PoseError:
-        frame = self.frame(*item)
-        cycle, via_index = frame.cycle, frame.via_index
-        if cycle is None or via_index is None:
-            raise ValueError(f"frame at {frame.stamp_ns} ns is not at a via-point instant; "
-                             "measure_knot takes the knot frames only")
-        via = self._via(via_index, self.vias[via_index], cycle)
+    def desired_pose(self, via_index: int, offset_ns: int) -> NDArray[np.float64]:
+        """``base_T_marker`` where the path should be ``offset_ns`` after via-point
+        ``via_index``: the nominal via-point itself at offset 0 (bit for bit: the sim's
+        frames take the same numbers as ever), else the desired path at that instant."""
+        if offset_ns == 0:
+            out: NDArray[np.float64] = self.vias[via_index]
+            return out
+        vector = self.desired.at_via(via_index, offset_ns / self.schedule.knot_ns)
+        pose: NDArray[np.float64] = self.task.pose_from_vector(vector)
+        return pose
+
+    def measure_knot(self, item: KnotFrame) -> msg.PoseError:
+        """One via-point frame: its error against the desired path at the frame's instant
+        (the via-point itself for a frame on the instant), keyed and stamped as that
+        via-point's error."""
+        stamp, rgb, depth, match = item
+        if match is None:
+            tag = self.schedule.via_at_stamp(stamp)
+            if tag is None:
+                raise ValueError(f"frame at {stamp} ns is not at a via-point instant; "
+                                 "measure_knot takes the via-point frames only")
+            match = ViaMatch(*tag, 0)
+        frame = self.frame(stamp, rgb, depth, match)
+        cycle, via_index = match.key
+        if not match.exact:
+            self.off_instant += 1
+            self.largest_offset_ns = max(self.largest_offset_ns, abs(match.offset_ns))
+        via = self._via(via_index, self.desired_pose(via_index, match.offset_ns), cycle)
         result = self.knot_tracker.process(frame, via)
         self._publish_pose(result)
+        # the rc keys (and checks) an error by its via-point's instant
+        via_stamp = self.schedule.via_stamp(cycle, via_index)
         if result.accepted and result.error is not None:
             quality = _quality(result)
             error = result.error
@@ -197,10 +285,10 @@ class TrackerService:
                 self.injected.append((cycle, via_index))
                 log.warning("fault injection: outlier at (cycle %d, via %d): %s", cycle,
                             via_index, np.round(wrong, 4).tolist())
-            out = msg.PoseError(frame.stamp_ns, cycle, via_index, error, quality, True, "")
+            out = msg.PoseError(via_stamp, cycle, via_index, error, quality, True, "")
         else:
             reason = str(result.reason) if result.reason is not None else "no_error"
-            out = msg.PoseError(frame.stamp_ns, cycle, via_index, np.zeros(6), 0.0, False,
+            out = msg.PoseError(via_stamp, cycle, via_index, np.zeros(6), 0.0, False,
                                 reason)
         self.error_pub.put(out.encode())
         self.measured += 1
@@ -248,7 +336,8 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event) -> int:
             busy += time.perf_counter() - t0
             frames += 1
             continue
-        pairer.wake.wait(0.2)
+        if not pairer.wake.wait(0.2):
+            pairer.flush()  # the camera went quiet: a held via-point frame is the nearest
         pairer.wake.clear()
     if service.injected:
         log.info("fault injection: %d outliers injected %s", len(service.injected),
@@ -256,6 +345,11 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event) -> int:
     counts = dict(service.knot_tracker.counters)
     log.info("tracker stopped: %d via-point frames %s; frames refused on the wire %s",
              service.measured, counts, dict(pairer.refused))
+    if service.off_instant:
+        log.info("free-running camera: %d via-point frames off their instant (within %.1f "
+                 "ms, the largest %.1f ms off), measured against the desired path there",
+                 service.off_instant, 1e-6 * service.selector.tolerance_ns,
+                 1e-6 * service.largest_offset_ns)
     total = service.measured + frames
     log.info("timing: detect+pose %.2f s for %d frames (%.1f ms/frame), %d free-running frames "
              "dropped by the ring of one", busy, total, 1e3 * busy / max(1, total),

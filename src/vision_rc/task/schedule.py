@@ -89,9 +89,39 @@ class Schedule:
         return cycle, via
 
     def via_at_stamp(self, stamp_ns: int) -> tuple[int, int] | None:
+        """``(cycle, via_index)`` if ``stamp_ns`` is exactly a via-point instant."""
         if stamp_ns % self.Ts_ns:
             return None
         return self.via_at(stamp_ns // self.Ts_ns)
+
+    @property
+    def knot_ns(self) -> int:
+        """One knot span in ns: the time between two via-point instants."""
+        return self.N * self.Ts_ns
+
+    def via_stamp(self, cycle: int, via_index: int) -> int:
+        """The instant (ns) of via-point ``via_index`` of ``cycle``."""
+        return self.via_sample(cycle, via_index) * self.Ts_ns
+
+    def nearest_via(self, stamp_ns: int, tolerance_ns: int) -> tuple[int, int, int] | None:
+        """``(cycle, via_index, offset_ns)`` of the via-point instant nearest ``stamp_ns``
+        if it is at most ``tolerance_ns`` away and of a cycle >= 0, else None.
+
+        ``offset_ns = stamp_ns - instant`` (negative: the frame is early). A stamp exactly
+        half-way between two instants goes to the earlier one. Integer arithmetic: a stamp
+        on an instant has offset 0 exactly, and then this agrees with
+        :meth:`via_at_stamp` (a free-running camera, docs/architecture.md §4).
+        """
+        if tolerance_ns < 0:
+            raise ShapeError(f"tolerance_ns must be >= 0, got {tolerance_ns}")
+        knot = self.knot_ns
+        j, offset = divmod(stamp_ns - self.first_via_knot * knot, knot)
+        if 2 * offset > knot:
+            j, offset = j + 1, offset - knot
+        if j < 0 or abs(offset) > tolerance_ns:
+            return None
+        cycle, via = divmod(j, self.n)
+        return cycle, via, offset
 
     def path_phase(self, sample: int) -> int:
         """Where ``sample`` falls in one period of the desired path (``n N`` samples; 0 is
