@@ -53,15 +53,18 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 
-SERVICE_NAMES = ("recorder", "sim", "tracker", "rc")
+SERVICE_NAMES = ("recorder", "sim", "tracker", "rc", "camera")
+#: the set a launch file without [[service]] runs (the sim is the camera)
+DEFAULT_SERVICES = ("recorder", "sim", "tracker", "rc")
 #: launch stops the set in this order (the recorder last, so it logs everything)
-STOP_ORDER = ("rc", "tracker", "sim", "recorder")
+STOP_ORDER = ("rc", "tracker", "camera", "sim", "recorder")
 #: which services a service must see alive before it publishes (its consumers)
 CONSUMERS = {
     "sim": ("tracker", "rc", "recorder"),
     "tracker": ("rc", "recorder"),
     "rc": ("sim", "tracker", "recorder"),
     "recorder": (),
+    "camera": ("tracker", "recorder"),
 }
 
 DEFAULT_LAUNCH_FILE = Path("services/cell.toml")
@@ -156,6 +159,9 @@ class LaunchFile:
     raw: dict[str, Any]
     safety: RcSafety = RcSafety()
     faults: FaultInjection = FaultInjection()
+    #: ``[sim] camera``: the sim renders and publishes ``camera/*`` (False: a camera
+    #: service in the set is the cell's camera)
+    sim_camera: bool = True
 
     @property
     def transport(self) -> TransportConfig:
@@ -280,7 +286,7 @@ LAUNCH_FIELDS: dict[str, tuple[str, ...]] = {
            "joint_acceleration_limit", "divergence_patience", "divergence_floor_m",
            "outlier_gate_m",
            "outlier_gate_deg", "step_persist", "learned", "learning", "save_learned"),
-    "sim": ("mode", "camera_rate_hz", "truth_rate_hz"),
+    "sim": ("mode", "camera_rate_hz", "truth_rate_hz", "camera"),
     "recorder": ("compression",),
     "faults": ("marker_hidden_share", "camera_bump_at_s", "camera_bump_m", "camera_bump_deg",
                "tracker_outlier_share"),
@@ -343,7 +349,7 @@ def _services(data: dict[str, Any], where: str) -> tuple[ServiceSpec, ...]:
                                     bool(get_field(entry, "remote", bool, w, False))))
     if len({s.name for s in services}) != len(services):
         raise ConfigError(f"{where}: a service is named twice in [[service]]")
-    return tuple(services) or tuple(ServiceSpec(name) for name in SERVICE_NAMES)
+    return tuple(services) or tuple(ServiceSpec(name) for name in DEFAULT_SERVICES)
 
 
 def _cell_config(data: dict[str, Any], p: Path) -> CellConfig:
@@ -406,12 +412,29 @@ def _parse(data: dict[str, Any], p: Path) -> LaunchFile:
         raw=data,
         safety=_safety(rc_t, p, f"{where} [rc]"),
         faults=_faults(table(data, "faults", where), f"{where} [faults]"),
+        sim_camera=_sim_camera(sim_t, services, f"{where} [sim]"),
     )
     try:
         lf.transport  # noqa: B018 -- validates cell name and entry endpoint
     except ConfigError as exc:
         raise ConfigError(f"{where} [cell]: {exc}") from None
     return lf
+
+
+def _sim_camera(sim_t: dict[str, Any], services: tuple[ServiceSpec, ...], where: str) -> bool:
+    """``[sim] camera``: one camera per cell -- the sim's or a camera service."""
+    camera = bool(get_field(sim_t, "camera", (bool,), where, True))
+    names = {s.name for s in services}
+    if camera and "camera" in names:
+        raise ConfigError(f"{where}: camera = true (the default) with a camera service in "
+                          "[[service]]: both would publish camera/*; set camera = false to "
+                          "use the camera service's frames")
+    if not camera and "tracker" in names and "camera" not in names:
+        raise ConfigError(f"{where}: camera = false and no camera service in [[service]]: "
+                          "the tracker would get no frames; add [[service]] name = \"camera\" "
+                          "with args = [\"--source\", ...] (remote = true if it runs on "
+                          "another host)")
+    return camera
 
 
 def _vector(table_: dict[str, Any], key_: str, size: int, where: str) -> tuple[float, ...] | None:

@@ -4,6 +4,18 @@ Reads ``robot/setpoints`` chunks; writes ``camera/rgb``, ``camera/depth``,
 ``camera/info``, ``robot/joint_states``, ``tf``, ``scene``, ``sim/status`` and the
 scoring data ``truth/marker_pose`` and ``truth/error`` (the rc never reads those).
 
+The arm is drawn for Foxglove's 3-D panel (:mod:`vision_rc.kinematics.urdf_scene`): with
+every joint state, ``tf`` carries the cell's frames (task -> camera -> base, flange ->
+marker) and every link of the nominal URDF from the reported joint positions through the
+nominal model (base -> root link -> ... -> flange link -> flange); once at the start,
+``scene`` carries one entity per link with its URDF visuals (boxes, cylinders, spheres,
+meshes embedded), lifetime 0. ``camera/info`` carries the stamp of the frame it goes
+with (rgb, depth, info per frame, the camera service's order).
+
+With the launch file's ``[sim] camera = false`` the sim renders no frame and publishes
+no ``camera/*`` (a camera service, ``vision-rc service camera``, is the cell's camera);
+joint states, ``tf`` and the truth go on at the same instants.
+
 Lockstep (default): the cell runs exactly as far as its setpoints go and then waits for
 the next chunk, so the run is a function of the setpoints and the seed. Realtime: the
 cell is paced by the wall clock; an underrun holds the last setpoint, is counted and
@@ -58,6 +70,7 @@ from scipy.spatial.transform import Rotation
 from vision_rc.config.launch import LaunchFile
 from vision_rc.core.bspline import periodic_control_points, sample_periodic
 from vision_rc.errors import DecodeError, FaultError
+from vision_rc.kinematics.urdf_scene import RobotScene
 from vision_rc.services.base import (
     add_secret_arguments,
     base_parser,
@@ -114,16 +127,21 @@ class SimService:
                   else 0)
         self.truth_period = (max(self.stride, period // self.stride * self.stride)
                              if period else 0)
-        names = (msg.CAMERA_RGB, msg.CAMERA_DEPTH, msg.CAMERA_INFO, msg.ROBOT_JOINT_STATES,
-                 msg.TF, msg.SCENE, msg.SIM_STATUS, msg.TRUTH_MARKER_POSE, msg.TRUTH_ERROR)
+        #: False: the cell's camera is a camera service; the sim renders no frame
+        self.camera = launch.sim_camera
+        names = ((msg.CAMERA_RGB, msg.CAMERA_DEPTH, msg.CAMERA_INFO) if self.camera else ()) + (
+            msg.ROBOT_JOINT_STATES, msg.TF, msg.SCENE, msg.SIM_STATUS, msg.TRUTH_MARKER_POSE,
+            msg.TRUTH_ERROR)
         self.pub = {name: transport.publisher(name) for name in names}
         self.refused: Counter[str] = Counter()
         self.underruns = 0
         self.health = Health.OK
         self._span: tuple[int, int, FloatArray, float, float] | None = None
         self._last_truth_sample = -1
-        self._info = self._camera_info()
         self._static_tf = self._static_transforms()
+        self.robot = RobotScene(cell.model)
+        for skipped in self.robot.skipped:
+            log.warning("%s", skipped)
         rate = cfg.camera_rate_hz
         self.frame_period = round(1.0 / (rate * cfg.Ts)) if rate > 0 else 0
         self._last_frame_sample = -1
@@ -132,26 +150,30 @@ class SimService:
 
     # ---------------------------------------------------------------- publishing
 
-    def _camera_info(self) -> bytes:
+    def _camera_info(self, stamp_ns: int) -> bytes:
         intr = self.cell.camera_intrinsics
-        return msg.CameraInfo(0, intr.width, intr.height, intr.camera_matrix,
+        return msg.CameraInfo(stamp_ns, intr.width, intr.height, intr.camera_matrix,
                               intr.dist_coeffs).encode()
 
     def _static_transforms(self) -> tuple[msg.Transform, ...]:
-        """The TF tree the system believes: task -> camera -> base; flange -> marker."""
+        """The TF tree the system believes: task -> camera -> base; flange -> marker (the
+        links between base and flange come with every joint state, :meth:`_publish_state`)."""
         t = self.task
         return (msg.Transform("task", "camera", invert(t.camera_T_task)),
                 msg.Transform("camera", "base", invert(t.base_T_camera)),
                 msg.Transform("flange", "marker", t.flange_T_marker))
 
     def publish_start(self) -> None:
-        self.pub[msg.CAMERA_INFO].put(self._info)
-        self.pub[msg.TF].put(msg.Transforms(0, self._static_tf).encode())
+        """The TF tree at the start (the arm where its encoders are), the via-points and
+        the path, then the robot's geometry (a second ``scene`` message)."""
+        self.pub[msg.TF].put(msg.Transforms(0, (
+            *self._static_tf, *self.robot.transforms(self.cell.encoders()))).encode())
         loop = self.path[:: max(1, self.launch.cell_config.N // 10)]
         scene = msg.Scene(0, (
             msg.SceneEntity("via/task", "task", "spheres", self.task.task_T_marker[:, :3, 3]),
             msg.SceneEntity("path/desired", "task", "line", loop)))
         self.pub[msg.SCENE].put(scene.encode())
+        self.pub[msg.SCENE].put(self.robot.scene(0).encode())
 
     def _on_frame(self, frame: RGBDFrame) -> None:
         stamp = int(frame.stamp_ns)
@@ -159,14 +181,18 @@ class SimService:
         if frame.depth is not None:
             depth = np.asarray(frame.depth, dtype=np.float32)
             self.pub[msg.CAMERA_DEPTH].put(msg.DepthImage(stamp, depth).encode())
-        self.pub[msg.CAMERA_INFO].put(self._info)
+        self.pub[msg.CAMERA_INFO].put(self._camera_info(stamp))
+        self._publish_state(stamp)
+
+    def _publish_state(self, stamp: int) -> None:
+        """The joint states and the TF tree at ``stamp``: every link through the nominal
+        model at the encoders (what the robot believes)."""
         cell = self.cell
         encoders = cell.encoders()
         self.pub[msg.ROBOT_JOINT_STATES].put(msg.JointStates(
             stamp, tuple(cell.joint_names), encoders, np.zeros_like(encoders)).encode())
-        base_T_flange = cell.model.fk(encoders)  # what the robot believes (nominal model)
         self.pub[msg.TF].put(msg.Transforms(stamp, (
-            *self._static_tf, msg.Transform("base", "flange", base_T_flange))).encode())
+            *self._static_tf, *self.robot.transforms(encoders))).encode())
 
     def publish_status(self, message: str = "") -> None:
         cell = self.cell
@@ -270,7 +296,12 @@ class SimService:
         if k != self._last_frame_sample:
             tag = self.schedule.via_at(k)
             free = self.frame_period and k % self.frame_period == 0
-            if tag is not None or free:
+            if (tag is not None or free) and not self.camera:
+                self._last_frame_sample = k
+                t0 = clock()
+                self._publish_state(int(cell.stamp_ns))  # the camera is a camera service
+                self.timing["encode+publish"] += clock() - t0
+            elif tag is not None or free:
                 self._last_frame_sample = k
                 t0 = clock()
                 faults = len(cell.faults)
@@ -360,8 +391,9 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event, *,
         sim.verifier = ChunkVerifier(secret) if secret is not None else None
         setpoints = transport.subscribe(msg.ROBOT_SETPOINTS)
         transport.declare_alive("sim")
+        waited = [sim.pub[msg.CAMERA_RGB]] if sim.camera else []
         if wait_for_consumers("sim", launch, transport, stop,
-                              [sim.pub[msg.CAMERA_RGB], sim.pub[msg.TRUTH_ERROR]]) is None:
+                              [*waited, sim.pub[msg.TRUTH_ERROR]]) is None:
             return 0
         sim.publish_start()
         log.info("sim ready: %s, N = %d, stride %d samples", cfg.mode, cfg.N, sim.stride)
