@@ -53,7 +53,7 @@ def test_repo_launch_file_loads():
     ("[rc]\nkp = -1\n", "kp = -1.0 is outside"),
     ("[rc]\nkp = 2.5\n", "stable range"),
     ("[sim]\nmode = \"fast\"\n", "lockstep"),
-    ("[[service]]\nname = \"camera\"\n", "expected one of"),
+    ("[[service]]\nname = \"lidar\"\n", "expected one of"),
     ("[scenario]\ncycles = 0\n", "cycles must be >= 1"),
     ("[recorder]\ncompression = \"gzip\"\n", "lz4 or zstd"),
     ("[cell]\n", "not valid TOML"),
