@@ -117,6 +117,20 @@ CELL_FAULTS = [
      ["[sim.encoder] resolution_rad = 0.5", "0..0.01 rad"]),
     ("missing URDF", r'^urdf = .*$', 'urdf = "robots/nowhere.urdf"',
      ["[robot] urdf", "does not exist", "vision_rc:urdf/<file>"]),
+    ("path neither fig15 nor a CSV file", r"^n = 60 .*$", 'path = "curve.txt"',
+     ["[scenario]", "path = 'curve.txt'", 'expected "fig15"', '"<file>.csv"']),
+    ("missing path file", r"^n = 60 .*$", 'path = "nowhere.csv"',
+     ["[scenario] path", "nowhere.csv", "cannot read the path file"]),
+    ("n disagrees with the path file", r"^n = 60 .*$",
+     'n = 60\npath = "paths/rounded_rectangle.csv"',
+     ["[scenario] n = 60 but the path file", "holds 40 via-points", "set n = 40 or leave n out"]),
+    ("unknown path space", r"^n = 60 .*$", 'space = "cartesian"',
+     ["[scenario] space = 'cartesian'", "'workspace' or 'joint'"]),
+    ("joint space without a joint path", r"^n = 60 .*$", 'space = "joint"',
+     ["space = 'joint' needs a joint-space path file", "q1,...,qN"]),
+    ("a task path where the cell says joint", r"^n = 60 .*$",
+     'path = "paths/rounded_rectangle.csv"\nspace = "joint"',
+     ["[scenario] path", "a workspace path", "where a joint path is needed"]),
 ]
 
 

@@ -199,27 +199,28 @@ def _scenario_path(scenario: dict[str, object], base: Path, degree: int,
     name = get_field(scenario, "path", str, w, FIG15)
     space_raw = get_field(scenario, "space", str, w, None)
     if space_raw is not None and space_raw not in set(PathSpace):
-        raise ConfigError(f"{w}: space = {space_raw!r}; expected "
+        raise ConfigError(f"{where}: [scenario] space = {space_raw!r}; expected "
                           f"{' or '.join(repr(str(s)) for s in PathSpace)}")
     n_raw = get_field(scenario, "n", int, w, None)
     if name == FIG15:
         if space_raw == PathSpace.JOINT:
-            raise ConfigError(f"{w}: space = 'joint' needs a joint-space path file (path = "
-                              "\"<file>.csv\" with a header q1,...,qN); fig15 is a task-frame "
-                              "curve")
+            raise ConfigError(f"{where}: [scenario] space = 'joint' needs a joint-space path "
+                              "file (path = \"<file>.csv\" with a header q1,...,qN); fig15 "
+                              "is a task-frame curve")
         return None, 60 if n_raw is None else n_raw
     if not name.lower().endswith(".csv"):
-        raise ConfigError(f"{w}: path = {name!r}; expected \"{FIG15}\" (the built-in curve) "
-                          "or a path file \"<file>.csv\" relative to the cell file")
+        raise ConfigError(f"{where}: [scenario] path = {name!r}; expected \"{FIG15}\" (the "
+                          "built-in curve) or a path file \"<file>.csv\" relative to the cell "
+                          "file")
     file = Path(name) if Path(name).is_absolute() else base / name
     try:
         path = load_path_file(file, degree=degree if isinstance(degree, int) else 3,
                               space=space_raw)
     except ConfigError as exc:
-        raise ConfigError(f"{w} path: {exc}") from None
+        raise ConfigError(f"{where}: [scenario] path: {exc}") from None
     if n_raw is not None and n_raw != path.n:
-        raise ConfigError(f"{w}: n = {n_raw} but the path file {file} holds {path.n} "
-                          f"via-points; with a path file n comes from the file (set n = "
+        raise ConfigError(f"{where}: [scenario] n = {n_raw} but the path file {file} holds "
+                          f"{path.n} via-points; with a path file n comes from the file (set n = "
                           f"{path.n} or leave n out)")
     return file, path.n
 
