@@ -52,7 +52,7 @@ _DRAWS = 200
 #: the interval's coverage (two-sided)
 _COVERAGE = 0.95
 #: equations per model parameter below which the recorded cycles are too few
-_ROWS_PER_PARAMETER = 3
+_ROWS_PER_PARAMETER = 2
 #: taps kept of the exact periodic inverse (``r=None``) in the stream model
 _EXACT_TAPS = 16
 
@@ -62,7 +62,7 @@ class Excitation(enum.Enum):
 
     #: the changes excite enough frequencies, including the one of the slowest mode
     SUFFICIENT = "sufficient"
-    #: fewer equations than ``3 x`` the model's parameters: record more cycles
+    #: fewer equations than twice the model's parameters: record more cycles
     FEW_CYCLES = "few_cycles"
     #: the changes excite fewer frequencies than the model has parameters (not
     #: persistently exciting): the fit is not unique
