@@ -60,7 +60,7 @@ def test_the_process_set_is_replaced_whole(launch) -> None:
     ({"rc.kp": "0.5"}, ["[rc]", "field 'kp' must be int or float, got '0.5'"]),
     ({"rc.kp": 2.5}, ["(with its overrides of cell.toml)", "kp = 2.5", "0 < kp < 2"]),
     ({"scenario.cycles": 0}, ["[scenario]", "cycles must be >= 1"]),
-    ({"service": [{"name": "camera"}]}, ["[[service]] #1", "expected one of"]),
+    ({"service": [{"name": "lidar"}]}, ["[[service]] #1", "expected one of"]),
     ({"cell.entry": "udp:nowhere"}, ["[cell]", "entry endpoint 'udp:nowhere'",
                                      "e.g. tcp/127.0.0.1:7447"]),
 ], ids=["field typo", "unknown field", "table typo", "no table", "wrong type", "unstable kp",
