@@ -212,3 +212,35 @@ def test_every_tf_message_holds_the_cell_edges_and_one_per_joint(recorded):
     _, log, _ = recorded
     counts = Counter(len(t.transforms) for t in log[m.TF])
     assert set(counts) == {3 + 8}  # task, camera, marker edges + base->root + 7 joints
+
+
+def test_the_recorded_scene_of_point_sets_encodes_to_the_same_bytes_as_before():
+    with open(DATA / "cell_n12.mcap", "rb") as f:
+        recorded = [message.data for _s, _c, message in
+                    make_reader(f).iter_messages(topics=["/scene"])]
+    assert recorded
+    for data in recorded:
+        assert Scene.decode(data).encode() == data
+
+
+def test_every_primitive_kind_survives_the_wire_with_its_pose_size_and_colour():
+    from vision_rc.wire.scene import Primitive, SceneEntity
+
+    pose = np.eye(4)
+    pose[:3, 3] = (0.1, -0.2, 0.3)
+    pose[:3, :3] = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    prims = (Primitive(PrimitiveKind.CUBE, pose, np.array([0.1, 0.2, 0.3]), (1, 0, 0, 1)),
+             Primitive(PrimitiveKind.SPHERE, pose, np.full(3, 0.05), (0, 1, 0, 1)),
+             Primitive(PrimitiveKind.CYLINDER, pose, np.array([0.1, 0.1, 0.4]), (0, 0, 1, 1)),
+             Primitive(PrimitiveKind.MODEL, pose, np.ones(3), (0.5, 0.5, 0.5, 1),
+                       data=b"solid x\nendsolid x\n", media_type="model/stl",
+                       override_color=True))
+    ent = Scene(7, (SceneEntity("robot/l", "l", EntityKind.SHAPES, np.zeros((0, 3)), prims),))
+    (back,) = Scene.decode(ent.encode()).entities
+    assert back.kind == EntityKind.SHAPES and back.frame_id == "l"
+    for want, got in zip(prims, back.primitives, strict=True):
+        assert got.kind == want.kind and got.color == tuple(float(c) for c in want.color)
+        np.testing.assert_allclose(got.pose, want.pose, atol=1e-12)
+        np.testing.assert_allclose(got.size, want.size)
+        assert (got.data, got.media_type, got.override_color) == (
+            want.data, want.media_type, want.override_color)

@@ -166,7 +166,8 @@ def _decode_primitives(e: Any, what: str) -> tuple[Primitive, ...]:
 
 @dataclass(frozen=True)
 class Scene:
-    """A foxglove.SceneUpdate of point sets: via-points, desired path, control points."""
+    """A foxglove.SceneUpdate: point sets (via-points, desired path, control points) and
+    shapes (the robot's links)."""
 
     stamp_ns: int
     entities: tuple[SceneEntity, ...]
