@@ -108,7 +108,12 @@ def run_lag_demo(config: LagDemoConfig, *, echo: bool = True) -> dict[str, objec
                                   "knot_pos_max": float(norms.max())},
                      "true": {"path_pos_max": float(path_max[c])},
                      "rejected": 0, "missing": 0})
-    report = stability_report(applied[:2], measured[:2], degree=d, r=config.r, kp=config.kp)
+    report = stability_report(applied[:2], measured[:2], degree=d, r=config.r, kp=config.kp,
+                              warn=False)
+    # the asymptotic rate from cycles 0-2: cycle 0 -> 1 alone is a smooth correction
+    fit = min(config.cycles, 3)
+    rate_report = stability_report(applied[:fit], measured[:fit], degree=d, r=config.r,
+                                   kp=config.kp, warn=False)
     summary: dict[str, object] = {
         "scenario": "core-lag", "space": "yz", "degree": d, "n": n, "T": config.T,
         "Ts": config.Ts, "kp": config.kp, "seed": config.seed,
@@ -121,7 +126,14 @@ def run_lag_demo(config: LagDemoConfig, *, echo: bool = True) -> dict[str, objec
               f"kp={config.kp}, plant {config.f_n} Hz zeta={config.zeta} gain={config.gain} "
               f"sag={config.sag * 1e3:.1f} mm")
         print(f"stability_report from cycles 0-1: kp_max={report.kp_max:.3f}, "
-              f"predicted contraction per cycle={report.contraction:.4f}")
+              f"sup|1-kp H G| over the excited bins={report.contraction:.4f}")
+        lo, hi = rate_report.rate_interval
+        print(f"stability_report from cycles 0-{fit - 1}: asymptotic rate per cycle "
+              f"{rate_report.rate:.4f} (95 % interval {lo:.4f}-{hi:.4f}), slowest mode at "
+              f"{rate_report.deciding_frequency:.3f} rad/knot, excitation "
+              f"{rate_report.excitation.value}")
+        for sentence in rate_report.warnings:
+            print(f"  warning: {sentence}")
         print(f"{'cycle':>5} {'knot rms mm':>12} {'knot max mm':>12} {'path max mm':>12} "
               f"{'knot ratio':>11}")
         base = rows[0]["measured"]["knot_pos_rms"]  # type: ignore[index]

@@ -250,7 +250,7 @@ def predicted_contraction(result: JointRunResult, degree: int, r: int, kp: float
     """
     a, b = fit_cycles
     report = stability_report(result.control_points[a:b + 1], result.measured_knots[a:b + 1],
-                              degree=degree, r=r, kp=kp)
+                              degree=degree, r=r, kp=kp, warn=False)
     n = result.via_points.shape[0]
     freqs = 2 * np.pi * np.fft.fftfreq(n)
     bins = np.array([int(np.argmin(np.abs(freqs - f))) for f in report.frequencies])
@@ -266,6 +266,8 @@ def predicted_contraction(result: JointRunResult, degree: int, r: int, kp: float
     if not predicted:
         raise ConfigError(f"need at least {min(predict) + 2} cycles to compare predictions")
     return {"bound": float(report.contraction), "kp_max": float(report.kp_max),
+            "rate": float(report.rate), "rate_interval": report.rate_interval,
+            "excitation": report.excitation.value, "warnings": list(report.warnings),
             "predicted": predicted, "observed": observed,
             "predicted_mean": float(np.exp(np.mean(np.log(list(predicted.values()))))),
             "observed_mean": float(np.exp(np.mean(np.log(list(observed.values())))))}
@@ -357,6 +359,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"stability_report on learning cycles 1-2: kp_max {c['kp_max']:.3f}, "
                   f"sup|1-kp H G| {c['bound']:.3f}; per-cycle contraction predicted/observed "
                   f"{pairs}; geometric mean {c['predicted_mean']:.3f}/{c['observed_mean']:.3f}")
+            lo, hi = c["rate_interval"]
+            print(f"asymptotic rate per cycle {c['rate']:.3f} (95 % interval {lo:.3f}-{hi:.3f}),"
+                  f" excitation {c['excitation']}")
+            for sentence in c["warnings"]:
+                print(f"  warning: {sentence}")
     if args.summary is not None:
         args.summary.parent.mkdir(parents=True, exist_ok=True)
         args.summary.write_text(json.dumps(data, indent=1) + "\n")

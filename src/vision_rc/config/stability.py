@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vision_rc.config.validate import check_required, finite, get_field
-from vision_rc.core.stability import StabilityReport
+from vision_rc.core.stability import Excitation, StabilityReport
 from vision_rc.errors import ConfigError
 
 __all__ = [
@@ -35,7 +35,9 @@ if TYPE_CHECKING:
 
 # ------------------------------------------------------------------ a robot's recorded loop
 
-#: format tag of a saved stability report
+#: format tag of a saved stability report. The asymptotic-rate fields (``rate``,
+#: ``rate_interval``, ``deciding_frequency``, ``excitation``, ``warnings``) are optional:
+#: a file written before they existed loads with a NaN rate and ``Excitation.UNKNOWN``.
 STABILITY_FORMAT = "vision_rc.stability_report/1"
 
 
@@ -77,6 +79,42 @@ def _complex_pairs(a: Any) -> list[Any]:
     return pairs
 
 
+def _number(value: float) -> float | None:
+    """JSON has no NaN or inf: a value not estimated is written as null."""
+    return float(value) if math.isfinite(value) else None
+
+
+def _optional_number(doc: dict[str, Any], key: str, where: str) -> float:
+    value = doc.get(key)
+    if value is None:
+        return math.nan
+    if isinstance(value, bool) or not isinstance(value, (int, float)) \
+            or not math.isfinite(value):
+        raise ConfigError(f"{where}: {key} must be a finite number or null, got {value!r}")
+    return float(value)
+
+
+def _rate_fields(doc: dict[str, Any], where: str) -> dict[str, Any]:
+    """The optional asymptotic-rate fields of a saved report (defaults for an old file)."""
+    interval = doc.get("rate_interval", [None, None])
+    if not isinstance(interval, list) or len(interval) != 2:
+        raise ConfigError(f"{where}: rate_interval must be [low, high], got {interval!r}")
+    pair = {"low": interval[0], "high": interval[1]}
+    try:
+        excitation = Excitation(doc.get("excitation", Excitation.UNKNOWN.value))
+    except ValueError as exc:
+        raise ConfigError(f"{where}: excitation must be one of "
+                          f"{[e.value for e in Excitation]}, got {doc['excitation']!r}") from exc
+    sentences = doc.get("warnings", [])
+    if not isinstance(sentences, list) or not all(isinstance(t, str) for t in sentences):
+        raise ConfigError(f"{where}: warnings must be a list of sentences")
+    return {"rate": _optional_number(doc, "rate", where),
+            "rate_interval": (_optional_number(pair, "low", f"{where} rate_interval"),
+                              _optional_number(pair, "high", f"{where} rate_interval")),
+            "deciding_frequency": _optional_number(doc, "deciding_frequency", where),
+            "excitation": excitation, "warnings": tuple(sentences)}
+
+
 def save_stability_report(path: str | Path, report: StabilityReport, *, degree: int,
                           r: int | None, n: int, T: float, kp: float,
                           metadata: dict[str, Any] | None = None) -> None:
@@ -85,6 +123,10 @@ def save_stability_report(path: str | Path, report: StabilityReport, *, degree: 
            "kp_max": float(report.kp_max), "contraction": float(report.contraction),
            "frequencies": np.asarray(report.frequencies, dtype=float).tolist(),
            "response": _complex_pairs(report.response), "loop": _complex_pairs(report.loop),
+           "rate": _number(report.rate),
+           "rate_interval": [_number(v) for v in report.rate_interval],
+           "deciding_frequency": _number(report.deciding_frequency),
+           "excitation": report.excitation.value, "warnings": list(report.warnings),
            "metadata": metadata or {}}
     Path(path).write_text(json.dumps(doc, indent=1) + "\n")
 
@@ -127,7 +169,8 @@ def load_stability_report(path: str | Path) -> RecordedStability:
         get_field(doc, key, int, where)
     get_field(doc, "r", (int, type(None)), where)
     report = StabilityReport(kp_max=float(doc["kp_max"]), contraction=float(doc["contraction"]),
-                             frequencies=freqs, response=response, loop=loop)
+                             frequencies=freqs, response=response, loop=loop,
+                             **_rate_fields(doc, where))
     meta = doc.get("metadata", {})
     return RecordedStability(report, doc["degree"], doc["r"], doc["n"], float(doc["T"]),
                              float(doc["kp"]), p, meta if isinstance(meta, dict) else {})

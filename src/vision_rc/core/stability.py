@@ -70,6 +70,8 @@ class Excitation(enum.Enum):
     #: the slowest mode lies at a frequency the changes did not excite: the rate there
     #: is the model's extrapolation
     DECIDER_UNEXCITED = "decider_unexcited"
+    #: not assessed (a report saved before the rate existed)
+    UNKNOWN = "unknown"
 
 
 class ExcitationWarning(UserWarning):
@@ -126,7 +128,8 @@ class StabilityReport:
         frequency (rad per knot, in ``[0, pi]``) of the slowest mode.
     excitation:
         whether the recorded changes support the estimate (:class:`Excitation`); the
-        first problem found when there are several.
+        first problem found when there are several (``UNKNOWN`` in a report saved
+        before it existed).
     warnings:
         every problem found, in sentences (empty when :attr:`excitation` is
         ``SUFFICIENT``).
@@ -140,7 +143,7 @@ class StabilityReport:
     rate: float = math.nan
     rate_interval: tuple[float, float] = (math.nan, math.nan)
     deciding_frequency: float = math.nan
-    excitation: Excitation = Excitation.SUFFICIENT
+    excitation: Excitation = Excitation.UNKNOWN
     warnings: tuple[str, ...] = field(default=())
 
     @property
