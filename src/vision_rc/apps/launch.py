@@ -175,9 +175,15 @@ def run(launch: LaunchFile, args: argparse.Namespace, out: Path) -> int:
     failed: Child | None = None
     startup_failed = False
     show = not args.quiet
+    view: Any = None
     try:
         with ZenohTransport(launch.transport) as transport:
             monitor = Monitor(launch.cell_config.n, transport)
+            if args.view is not None:  # before any service starts, so it misses nothing
+                from vision_rc.apps.view import start_view
+
+                view = start_view(launch.transport, args.view)
+                print(f"vision-rc launch: live view on {view.url}", flush=True)
             for child in children:
                 child.start()
             names = {c.spec.name for c in children} | remote
@@ -200,6 +206,8 @@ def run(launch: LaunchFile, args: argparse.Namespace, out: Path) -> int:
         for name in STOP_ORDER:
             if name in by_name:
                 by_name[name].stop()
+        if view is not None:
+            view.close()
     if startup_failed:
         return 1
     if failed is not None:
@@ -422,6 +430,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="services of the launch file that run on another host: not "
                              "started here, but waited for and watched (docs/multi-host.md)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar or table")
+    parser.add_argument("--view", type=int, nargs="?", const=8765, default=None, metavar="PORT",
+                        help="also serve the cell live to Foxglove on ws://127.0.0.1:PORT "
+                             "(default 8765; see vision-rc view)")
     parser.add_argument("--no-check", action="store_true",
                         help="start without running `vision-rc cell check` on the cell first")
     return parser
