@@ -42,6 +42,7 @@ from numpy.typing import NDArray
 
 from vision_rc.cellsetup.placement import (
     PlacementOptions,
+    ViaCheck,
     conditioning,
     limit_margins,
     view_checks,
@@ -50,7 +51,13 @@ from vision_rc.config.calib import load_transform
 from vision_rc.config.cell import CellConfig
 from vision_rc.errors import UnreachableError
 from vision_rc.kinematics import RobotModel, solve_path
-from vision_rc.task.path import PathSpace, base_targets, flange_targets, load_path_file
+from vision_rc.task.path import (
+    PathFile,
+    PathSpace,
+    base_targets,
+    flange_targets,
+    load_path_file,
+)
 
 __all__ = ["CellCheck", "ViaVerdict", "check_cell_usable", "manipulability"]
 
@@ -265,6 +272,76 @@ def _vec(v: FloatArray) -> str:
     return "(" + ", ".join(f"{x:+.3f}" for x in v) + ")"
 
 
+def _path_poses(cfg: CellConfig, robot: RobotModel, path: PathFile | None, home: FloatArray,
+                base_T_camera: FloatArray, camera_T_task: FloatArray,
+                flange_T_marker: FloatArray, scale: float
+                ) -> tuple[list[FloatArray | None], list[str], FloatArray, FloatArray | None]:
+    """Per via-point: the joint configuration (None: not reached), why not, the marker
+    pose in the base frame, and the flange targets (None for a joint-space path)."""
+    lo, hi = robot.limits.lower, robot.limits.upper
+    if path is not None and path.space is PathSpace.JOINT:
+        rows = path.rows
+        if rows.shape[1] != robot.nq:
+            raise UnreachableError(f"{path.path}: {rows.shape[1]} joint columns, but "
+                                   f"{robot.urdf.name} has {robot.nq} joints; give "
+                                   f"q1..q{robot.nq}")
+        qs: list[FloatArray | None] = []
+        why: list[str] = []
+        for i, q in enumerate(rows):
+            out = np.flatnonzero((q < lo) | (q > hi))
+            qs.append(None if out.size else q)
+            why.append("" if not out.size else
+                       f"q{int(out[0]) + 1} = {q[out[0]]:g} rad outside "
+                       f"[{lo[out[0]]:g}, {hi[out[0]]:g}] (line {path.lines[i]})")
+        base_T_marker = np.array([robot.fk(np.clip(q, lo, hi)) @ flange_T_marker
+                                  for q in rows])
+        return qs, why, base_T_marker, None
+    from vision_rc.task.path import task_via_points
+
+    vias = task_via_points(cfg.path_file, cfg.n, scale, degree=cfg.degree)
+    base_T_marker = base_targets(vias, base_T_camera, camera_T_task)
+    targets = flange_targets(base_T_marker, flange_T_marker)
+    qs, why = _solve_each(robot, targets, home)
+    return qs, why, base_T_marker, targets
+
+
+def _problems(robot: RobotModel, q: FloatArray | None, why: str, speed: float, acc: float,
+              view: ViaCheck, opts: PlacementOptions) -> tuple[list[str], float, float, float]:
+    """What makes one via-point unusable, and its (limit margin, manipulability,
+    conditioning)."""
+    problems: list[str] = []
+    margin = manip = cond = math.nan
+    if q is None:
+        problems.append(f"not reached: {why}")
+    else:
+        margin = limit_margins(robot, q)[0]
+        J = robot.jacobian(q)
+        manip, cond = manipulability(J), conditioning(J, opts.length_scale_m)
+        if margin < opts.min_limit_margin_rad:
+            problems.append(f"a joint {margin:.3f} rad from its limit (need >= "
+                            f"{opts.min_limit_margin_rad:g})")
+        if cond < opts.min_conditioning:
+            problems.append(f"near a singularity (conditioning {cond:.3f}, need >= "
+                            f"{opts.min_conditioning:g}; manipulability {manip:.4f})")
+    if speed > 1.0:
+        problems.append(f"joint speed {speed:.2f}x its limit")
+    if acc > 1.0:
+        problems.append(f"joint acceleration {acc:.2f}x its limit")
+    if not view.in_image:
+        problems.append("marker not in the image" if view.corner_margin_px == -math.inf
+                        or view.corner_margin_px < 0 else
+                        f"marker {view.corner_margin_px:.0f} px from the image edge "
+                        f"(need >= {opts.image_margin_px:g})")
+    if view.view_angle_deg > opts.max_view_angle_deg:
+        problems.append(f"marker turned {view.view_angle_deg:.0f} deg from the camera "
+                        f"(max {opts.max_view_angle_deg:g})")
+    dlo, dhi = opts.distance_range_m
+    if not dlo <= view.distance_m <= dhi:
+        problems.append(f"marker {view.distance_m:.2f} m from the camera (need "
+                        f"{dlo:g}..{dhi:g})")
+    return problems, margin, manip, cond
+
+
 def check_cell_usable(cfg: CellConfig, *, options: PlacementOptions | None = None,
                       acceleration_limit: tuple[float, ...] | None = None,
                       scale: float = 1.0) -> CellCheck:
@@ -273,7 +350,6 @@ def check_cell_usable(cfg: CellConfig, *, options: PlacementOptions | None = Non
     ``acceleration_limit`` is a launch file's ``[rc] joint_acceleration_limit`` (None:
     the URDF's, as the rc takes it); ``scale`` its ``[scenario] scale``.
     """
-    from vision_rc.task.path import task_via_points
     from vision_rc.vision.intrinsics import load_camera
     from vision_rc.vision.markers import MarkerSpec
 
@@ -288,30 +364,8 @@ def check_cell_usable(cfg: CellConfig, *, options: PlacementOptions | None = Non
     path = None if cfg.path_file is None else load_path_file(cfg.path_file, degree=cfg.degree)
     space = PathSpace.WORKSPACE if path is None else path.space
     n = cfg.n
-    lo, hi = robot.limits.lower, robot.limits.upper
-    why: list[str]
-    if path is not None and path.space is PathSpace.JOINT:
-        rows = path.rows
-        if rows.shape[1] != robot.nq:
-            raise UnreachableError(f"{path.path}: {rows.shape[1]} joint columns, but "
-                                   f"{robot.urdf.name} has {robot.nq} joints; give "
-                                   f"q1..q{robot.nq}")
-        qs: list[FloatArray | None] = []
-        why = []
-        for i, q in enumerate(rows):
-            out = np.flatnonzero((q < lo) | (q > hi))
-            qs.append(None if out.size else q)
-            why.append("" if not out.size else
-                       f"q{int(out[0]) + 1} = {q[out[0]]:g} rad outside "
-                       f"[{lo[out[0]]:g}, {hi[out[0]]:g}] (line {path.lines[i]})")
-        base_T_marker = np.array([robot.fk(np.clip(q, lo, hi)) @ flange_T_marker
-                                  for q in rows])
-        targets = None
-    else:
-        vias = task_via_points(cfg.path_file, n, scale, degree=cfg.degree)
-        base_T_marker = base_targets(vias, base_T_camera, camera_T_task)
-        targets = flange_targets(base_T_marker, flange_T_marker)
-        qs, why = _solve_each(robot, targets, home)
+    qs, why, base_T_marker, targets = _path_poses(cfg, robot, path, home, base_T_camera,
+                                                  camera_T_task, flange_T_marker, scale)
     q_used = np.array([home if q is None else q for q in qs])
     views = view_checks(robot, q_used, base_T_marker, base_T_camera, camera, side, opts,
                         occlusion=False)
@@ -325,38 +379,9 @@ def check_cell_usable(cfg: CellConfig, *, options: PlacementOptions | None = Non
         jv = ja = 0
     verdicts: list[ViaVerdict] = []
     for i in range(n):
-        q = qs[i]
-        problems: list[str] = []
-        margin = manip = cond = math.nan
-        if q is None:
-            problems.append(f"not reached: {why[i]}")
-        else:
-            margin = limit_margins(robot, q)[0]
-            J = robot.jacobian(q)
-            manip, cond = manipulability(J), conditioning(J, opts.length_scale_m)
-            if margin < opts.min_limit_margin_rad:
-                problems.append(f"a joint {margin:.3f} rad from its limit (need >= "
-                                f"{opts.min_limit_margin_rad:g})")
-            if cond < opts.min_conditioning:
-                problems.append(f"near a singularity (conditioning {cond:.3f}, need >= "
-                                f"{opts.min_conditioning:g}; manipulability {manip:.4f})")
-        if span_v[i] > 1.0:
-            problems.append(f"joint speed {span_v[i]:.2f}x its limit")
-        if span_a[i] > 1.0:
-            problems.append(f"joint acceleration {span_a[i]:.2f}x its limit")
-        view = views[i]
-        if not view.in_image:
-            problems.append("marker not in the image" if view.corner_margin_px == -math.inf
-                            or view.corner_margin_px < 0 else
-                            f"marker {view.corner_margin_px:.0f} px from the image edge "
-                            f"(need >= {opts.image_margin_px:g})")
-        if view.view_angle_deg > opts.max_view_angle_deg:
-            problems.append(f"marker turned {view.view_angle_deg:.0f} deg from the camera "
-                            f"(max {opts.max_view_angle_deg:g})")
-        dlo, dhi = opts.distance_range_m
-        if not dlo <= view.distance_m <= dhi:
-            problems.append(f"marker {view.distance_m:.2f} m from the camera (need "
-                            f"{dlo:g}..{dhi:g})")
+        q, view = qs[i], views[i]
+        problems, margin, manip, cond = _problems(robot, q, why[i], float(span_v[i]),
+                                                  float(span_a[i]), view, opts)
         verdicts.append(ViaVerdict(
             index=i, reached=q is not None, q=q, limit_margin_rad=margin, manipulability=manip,
             conditioning=cond, speed_factor=float(span_v[i]),
@@ -427,6 +452,13 @@ def _fixes(cfg: CellConfig, robot: RobotModel, verdicts: list[ViaVerdict],
                      f"speeds scale with 1/T and accelerations with 1/T^2, so use T >= "
                      f"{T_new:.4g} s ({factor:.2f}x longer, with 5 % to spare) or fewer "
                      "via-points on a shorter path")
+    fixes += _view_fixes(verdicts, opts)
+    return fixes
+
+
+def _view_fixes(verdicts: list[ViaVerdict], opts: PlacementOptions) -> list[str]:
+    """What to change where the camera does not see the marker well."""
+    fixes: list[str] = []
     unseen = [v for v in verdicts if not v.in_image or v.view_angle_deg > opts.max_view_angle_deg]
     if unseen:
         idx = _ranges([v.index for v in unseen])

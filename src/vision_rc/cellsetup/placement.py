@@ -41,6 +41,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from vision_rc.cellsetup.occlusion import Occluder
 from vision_rc.errors import ConfigError, UnreachableError
 from vision_rc.kinematics import RobotModel, solve_path
 from vision_rc.task.path import TASK_R_MARKER, base_targets, flange_targets
@@ -312,7 +313,7 @@ def _path_score(robot: RobotModel, q_path: FloatArray, options: PlacementOptions
 def view_checks(robot: RobotModel, q_path: FloatArray, base_T_marker: FloatArray,
                 base_T_camera: FloatArray, intrinsics: CameraIntrinsics, marker_side_m: float,
                 options: PlacementOptions, *, occlusion: bool = True,
-                occluder: _Occluder | None = None) -> tuple[ViaCheck, ...]:
+                occluder: Occluder | None = None) -> tuple[ViaCheck, ...]:
     """Per via-point: joint margins, conditioning and how the camera sees the marker.
 
     ``base_T_marker`` are where the marker is at each via-point, ``base_T_camera`` the
@@ -327,7 +328,7 @@ def view_checks(robot: RobotModel, q_path: FloatArray, base_T_marker: FloatArray
     blocked: list[str | None] = [None] * len(q_path)
     if occlusion:
         own = occluder is None
-        rays = _Occluder(robot) if occluder is None else occluder
+        rays = Occluder(robot) if occluder is None else occluder
         try:
             blocked = rays.blocked(q_path, base_T_marker, base_T_camera, corners)
         finally:
@@ -359,63 +360,6 @@ def view_checks(robot: RobotModel, q_path: FloatArray, base_T_marker: FloatArray
     return tuple(out)
 
 
-class _Occluder:
-    """The robot's visual shapes in a PyBullet DIRECT client, for line-of-sight rays."""
-
-    def __init__(self, robot: RobotModel) -> None:
-        import tempfile
-
-        import pybullet as pb
-
-        from vision_rc.cellsetup.urdf import visuals_as_collision
-
-        self._pb = pb
-        self._tmp = tempfile.TemporaryDirectory(prefix="vrc_view_")
-        self._client = pb.connect(pb.DIRECT)
-        try:
-            seen = visuals_as_collision(robot.urdf, Path(self._tmp.name) / "visuals.urdf")
-            body = pb.loadURDF(str(seen), useFixedBase=True, physicsClientId=self._client)
-            if body < 0:
-                raise ConfigError(f"PyBullet could not load {robot.urdf}")
-        except BaseException:
-            self.close()
-            raise
-        self._body = body
-        index: dict[str, int] = {}
-        self._names: dict[int, str] = {-1: "base"}
-        for j in range(pb.getNumJoints(body, physicsClientId=self._client)):
-            info = pb.getJointInfo(body, j, physicsClientId=self._client)
-            index[info[1].decode()] = j
-            self._names[j] = info[12].decode()
-        self._joints = [index[n] for n in robot.joint_names]
-
-    def close(self) -> None:
-        if self._client >= 0:
-            self._pb.disconnect(physicsClientId=self._client)
-            self._client = -1
-        self._tmp.cleanup()
-
-    def blocked(self, q_path: FloatArray, base_T_marker: FloatArray,
-                base_T_camera: FloatArray, points: FloatArray) -> list[str | None]:
-        """Per row of ``q_path``: the first link hit on a ray from the camera to one of
-        ``points`` (marker frame, homogeneous), None if every ray is clear."""
-        pb, client, body = self._pb, self._client, self._body
-        origin = base_T_camera[:3, 3]
-        out: list[str | None] = []
-        for i, q in enumerate(q_path):
-            for j, qj in zip(self._joints, q, strict=True):
-                pb.resetJointState(body, j, float(qj), physicsClientId=client)
-            targets = (base_T_marker[i] @ points.T).T[:, :3]
-            # stop each ray 2 mm short of the marker so its own plane does not count
-            ends = [origin + (p - origin) * (1 - 0.002 / np.linalg.norm(p - origin))
-                    for p in targets]
-            hits = pb.rayTestBatch([origin.tolist()] * len(ends), [e.tolist() for e in ends],
-                                   physicsClientId=client)
-            hit = next((h for h in hits if h[0] == body), None)
-            out.append(None if hit is None else self._names.get(hit[1], str(hit[1])))
-        return out
-
-
 def place_cell(robot: RobotModel, task_T_marker: FloatArray, intrinsics: CameraIntrinsics,
                marker_side_m: float, home: FloatArray | None = None,
                options: PlacementOptions | None = None,
@@ -445,7 +389,7 @@ def place_cell(robot: RobotModel, task_T_marker: FloatArray, intrinsics: CameraI
                               f"[{robot.limits.lower.tolist()}, {robot.limits.upper.tolist()}]")
     reasons: dict[str, int] = {}
     tried = 0
-    occluder = _Occluder(robot)
+    occluder = Occluder(robot)
     try:
         for offset in (opts.marker_offset_m, *[o for o in opts.larger_marker_offsets_m
                                                if o > opts.marker_offset_m]):
@@ -467,7 +411,7 @@ def place_cell(robot: RobotModel, task_T_marker: FloatArray, intrinsics: CameraI
 
 def _search(robot: RobotModel, vias: FloatArray, intrinsics: CameraIntrinsics,
             marker_side_m: float, home: FloatArray | None, opts: PlacementOptions,
-            error_inv: FloatArray, occluder: _Occluder, reasons: dict[str, int]
+            error_inv: FloatArray, occluder: Occluder, reasons: dict[str, int]
             ) -> Placement | int:
     """One search at ``opts.marker_offset_m``: the placement, or how many candidates
     were solved (``reasons`` counts why each failed)."""
