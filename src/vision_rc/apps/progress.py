@@ -3,7 +3,8 @@
 :class:`Monitor` is the launcher's view of the run (liveliness changes, the measured and
 true via-point errors, scored by :class:`~vision_rc.apps.report.Scorer`);
 :class:`Liveliness` says on stderr when a service's token goes and comes back;
-:func:`follow` draws the progress bar and prints one table row per finished cycle.
+:class:`CycleTable` prints one table row per finished cycle and, on a terminal only, a
+progress bar (in a log file: the table, one line per cycle); :func:`follow` drives it.
 
 A cycle in which the tracker accepted fewer than :data:`LOW_ACCEPTED_SHARE` of the
 via-point frames (refused with a reason, or never sent) gets a warning line after its
@@ -18,14 +19,14 @@ import threading
 import time
 from collections import Counter
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from typing import Any, Protocol, TypeVar
+from typing import Any, Protocol, TextIO, TypeVar
 
 from vision_rc.apps.report import Scorer, row, table
 from vision_rc.errors import DecodeError
 from vision_rc.wire import messages as msg
 from vision_rc.wire.transport import ZenohTransport
 
-__all__ = ["LOW_ACCEPTED_SHARE", "Liveliness", "Monitor", "cycle_warning", "follow",
+__all__ = ["LOW_ACCEPTED_SHARE", "CycleTable", "Liveliness", "Monitor", "cycle_warning", "follow",
            "nothing_learned", "refusals"]
 
 T = TypeVar("T")
@@ -221,37 +222,98 @@ class Monitor:
             return cycle_warning(self.scorer, c)
 
 
+def _is_tty(stream: TextIO) -> bool:
+    isatty = getattr(stream, "isatty", None)
+    return bool(isatty is not None and isatty())
+
+
+class CycleTable:
+    """The per-cycle table on ``out`` and, on a terminal, a progress bar on ``err``.
+
+    In a log file (``out`` or ``err`` not a terminal) it prints the table only: the
+    header, then one line per cycle, no carriage returns. On a terminal the bar is
+    tqdm's, advanced with ``update`` (so it redraws at most every ``mininterval``), and
+    the rows are written with ``tqdm.write`` so they never share a line with it; tqdm's
+    own rules apply (``TQDM_DISABLE=1`` turns the bar off). ``show=False`` (launch
+    --quiet) prints neither, only the warnings, on ``err``.
+    """
+
+    def __init__(self, n: int, cycles: int, show: bool, out: TextIO | None = None,
+                 err: TextIO | None = None) -> None:
+        from tqdm import tqdm
+
+        self.out = sys.stdout if out is None else out
+        self.err = sys.stderr if err is None else err
+        self.show = show
+        self.total = cycles * n
+        self.drawn = 0
+        # disable only when we must: passing disable=False/None would override tqdm's
+        # TQDM_DISABLE (an explicit argument wins over the environment)
+        off: dict[str, Any] = {}
+        if not show or not _is_tty(self.out) or not _is_tty(self.err):
+            off["disable"] = True
+        self.bar = tqdm(total=self.total, unit="via", desc="via-points", file=self.err,
+                        dynamic_ncols=True, mininterval=0.5, **off)
+
+    @property
+    def drawing(self) -> bool:
+        """Whether the progress bar is drawn (a terminal, not disabled)."""
+        return not self.bar.disable
+
+    def _write(self, text: str, file: TextIO) -> None:
+        if self.drawing:
+            self.bar.write(text, file=file)
+            file.flush()
+        else:
+            print(text, file=file, flush=True)
+
+    def header(self) -> None:
+        """The table's header line."""
+        if self.show:
+            self._write(table({"cycles": []}), self.out)
+
+    def progress(self, scored: int) -> None:
+        """``scored`` via-points are in: advance the bar to it (never backwards)."""
+        k = min(scored, self.total) - self.drawn
+        if k > 0:
+            self.drawn += k
+            self.bar.update(k)
+
+    def cycle(self, cycle_row: Mapping[str, Any], warning: str | None = None) -> None:
+        """One finished cycle: its row and, when there is one, its warning line."""
+        if self.show:
+            self._write(row(dict(cycle_row)), self.out)
+        if warning is not None:
+            self._write(warning, self.out if self.show else self.err)
+
+    def close(self) -> None:
+        self.bar.close()
+
+
 def follow(n: int, monitor: Monitor, dead: Callable[[], T | None], cycles: int,
            stop: threading.Event, show: bool, liveliness: Liveliness) -> T | None:
-    """Progress bar and table until ``cycles`` complete cycles of ``n`` via-points; what
-    ``dead()`` returns (a required service that died) ends it and is returned."""
-    from tqdm import tqdm
-
+    """Progress bar and table (:class:`CycleTable`) until ``cycles`` complete cycles of
+    ``n`` via-points; what ``dead()`` returns (a required service that died) ends it and
+    is returned."""
     printed = 0
-    bar = tqdm(total=cycles * n, unit="via", desc="via-points", disable=not show,
-               file=sys.stderr, dynamic_ncols=True, mininterval=0.5)
+    shown = CycleTable(n, cycles, show)
     try:
-        if show:
-            tqdm.write(table({"cycles": []}), file=sys.stdout)
+        shown.header()
         while not stop.is_set():
             liveliness.report(monitor.take_events())
             failed = dead()
             if failed is not None:
                 return failed
             done, scored = monitor.progress()
-            bar.n = min(scored, cycles * n)
-            bar.refresh()
+            shown.progress(scored)
             while printed < len(done) and printed < cycles:
-                if show:
-                    tqdm.write(row(monitor.cycle_row(done[printed])), file=sys.stdout)
-                warning = monitor.cycle_warning(done[printed])
-                if warning is not None:
-                    tqdm.write(warning, file=sys.stdout if show else sys.stderr)
+                c = done[printed]
+                shown.cycle(monitor.cycle_row(c), monitor.cycle_warning(c))
                 printed += 1
             if printed >= cycles:
                 return None
             monitor.changed.wait(0.5)
             monitor.changed.clear()
     finally:
-        bar.close()
+        shown.close()
     return None
