@@ -8,7 +8,7 @@ the core's `BSplineGenerator` into the plant; `stability_report` is fed the firs
 at Kp = 1 and asked for several Kp; then each Kp runs many cycles and the observed
 asymptotic rate is the geometric fit of the knot-error rms over the later cycles, before
 the noise floor. `--joint` adds the simulated cell (`vision-rc run --space joint`, about a
-minute per gain): identified from its learning cycles 1-4, observed over the later
+minute): at Kp = 0.5, identified from its learning cycles 1-4, observed over the later
 cycles of the same run. Prints one row per plant and Kp: the per-bin sup (`contraction`,
 eq. 22), the predicted rate with its 95 % interval, the observed rate, and the
 excitation verdict.
@@ -117,7 +117,9 @@ def plant_rows(plant: Plant, fit_cycles: int = 3, cycles: int = 60) -> list[dict
     return rows
 
 
-def joint_rows(kps: tuple[float, ...] = (0.5, 1.0), cycles: int = 14) -> list[dict[str, Any]]:
+def joint_rows(kps: tuple[float, ...] = (0.5,), cycles: int = 14) -> list[dict[str, Any]]:
+    # (at Kp = 1 the encoders' quantisation floor is reached within five cycles: too
+    # few to fit an observed rate)
     from vision_rc.apps.run import run_joint
     from vision_rc.config.cell import DEFAULT_CELL_FILE, load_cell_config
 

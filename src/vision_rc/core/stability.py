@@ -420,6 +420,10 @@ def _asymptotic_rate(P: FloatArray, Y: FloatArray, degree: int, r: int | None,
     dP = Ps[n:] - Ps[:-n]
     dY = Ys[n:] - Ys[:-n]
     h, R = _h_taps(n, degree, r)
+    if n <= R + lead:
+        return _Rate(math.nan, (math.nan, math.nan), math.nan, Excitation.FEW_CYCLES,
+                     (f"The path's {n} via-points are too few for the stream analysis: the "
+                      f"correction reaches {R + lead} knots ahead; use n > {R + lead}.",))
     if isinstance(K, float):
         gains = np.full(dim, K)
         coupled = False
@@ -503,7 +507,8 @@ def _check_excitation(dP: FloatArray, models: dict[int, _AxisModel], axis: int,
             found.append((Excitation.NARROW,
                           f"Axis {x}: the changes of the control points between cycles "
                           f"excite only {excited} of {n} frequencies (above "
-                          f"{100 * math.sqrt(rtol):.3g} % of the strongest), fewer than the "
+                          f"{100 * math.sqrt(rtol):.3g} % of a change's strongest), fewer "
+                          "than the "
                           f"{model.parameters} parameters of the loop model: they are not "
                           "persistently exciting (a smooth correction is not enough); "
                           "record cycles whose control points change at many frequencies, "
