@@ -7,13 +7,28 @@ via-point errors), and after K cycles -- or on SIGINT/SIGTERM -- stops the servi
 order (rc, tracker, sim, recorder last) with SIGINT, then writes ``DIR/summary.json``
 and ``DIR/report.png`` from the log and exits 0.
 
-If a required service dies, the rest are stopped and launch exits 1, naming it and
-printing its last log lines; a service marked ``restartable = true`` in the launch file is
-restarted instead (at most 3 times, each with a new log; a restarted recorder writes
-``run.restart<k>.mcap`` so the crashed log is kept). A dead recorder's log is salvaged
-into ``DIR/run.recovered.mcap`` (:func:`vision_rc.apps.logtools.recover`) and launch says how
-much of it is whole. The launcher's own zenoh session joins the cell like any other peer
-(it is started first, so it normally holds the entry endpoint).
+A restartable service (by default the stateless ones: tracker, camera, recorder --
+``restartable`` in the launch file, :data:`vision_rc.config.launch.RESTARTABLE_BY_DEFAULT`)
+that dies is restarted, each time with a new log (``logs/tracker.restart1.log``, ...), at
+most :data:`RESTART_LIMIT` times within :data:`RESTART_WINDOW_S`; one more crash in that
+window stops the set with the reason. While the tracker is gone the rc keeps the robot
+on its current control points and the via-points nobody measured count as missing. A
+restarted recorder continues in a new segment ``run-1.mcap``, ``run-2.mcap``, ... and
+the crashed segment is replaced by its salvage (:func:`vision_rc.apps.logtools.recover`;
+the raw file kept as ``run.crashed.mcap``), so every segment is a finished MCAP that
+``vision-rc report`` and ``vision-rc play`` read with ``run.mcap``.
+
+If a required service that is not restartable (the sim, the rc) dies, the rest are
+stopped (the robot stops: nothing streams to it), launch names it with its last log
+lines, writes ``summary.json`` and ``report.png`` of the cycles completed so far, and
+exits 1. A dead recorder's log is salvaged the same way. The launcher's own zenoh session
+joins the cell like any other peer (it is started first, so it holds the entry endpoint).
+
+One cell per entry endpoint on a machine: launch holds a lock file per endpoint
+(:func:`claim_entry`, in the temp folder); a second launch on a taken endpoint refuses
+(exit 2), naming the cell, launch file and pid that hold it; ``--entry auto`` picks a
+free loopback port instead. Launch samples every service's resident memory (VmRSS) while
+the cell runs into ``logs/memory.tsv`` and prints it at the start and the end.
 
 Before it starts anything, launch runs ``vision-rc cell check`` on the launch file's cell
 (:func:`vision_rc.apps.preflight.check_before_start`: every file, then every via-point's
@@ -24,8 +39,8 @@ after its table row, with the refusal counts per reason and what to check; a run
 which no via-point error was accepted at all ends with that message and exit 3.
 
 Exit codes: 0 done; 1 a required service died or exited non-zero, or the log is
-unreadable; 2 a bad launch file or a cell that fails the check; 3 the run learned
-nothing (the rc never received a usable measurement).
+unreadable; 2 a bad launch file, a cell that fails the check, or an entry endpoint another
+cell holds; 3 the run learned nothing (the rc never received a usable measurement).
 
 Launch also watches every service's liveliness token while the cell runs and reports a
 token that disappears (a stopped process, a cut link: the 1 s lease runs out) and its
@@ -38,12 +53,17 @@ loss as a fault to report, not as a death.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import fcntl
 import json
 import logging
 import os
+import re
 import signal
+import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Sequence
@@ -51,6 +71,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+from vision_rc.apps.logtools import crashed_name, recover, segment_name
 from vision_rc.apps.progress import Liveliness, Monitor, follow, nothing_learned
 from vision_rc.apps.report import read_run, summary, write_report
 from vision_rc.config.launch import (
@@ -66,7 +87,7 @@ from vision_rc.wire.auth import SECRET_FILE_NAME, RunSecret
 from vision_rc.wire.status import Mode
 from vision_rc.wire.transport import ZenohTransport
 
-__all__ = ["Child", "main"]
+__all__ = ["RESTART_LIMIT", "RESTART_WINDOW_S", "Child", "EntryLock", "claim_entry", "main"]
 
 log = logging.getLogger("vision_rc.apps.launch")
 
@@ -119,6 +140,17 @@ class Child:
             self.log_file.close()
             self.log_file = None
         return self.exit_code
+
+    def rss_kb(self) -> int | None:
+        """The process's resident memory (``VmRSS`` of /proc/<pid>/status, kB), or None."""
+        if self.proc is None or self.proc.poll() is not None:
+            return None
+        try:
+            text = Path(f"/proc/{self.proc.pid}/status").read_text()
+        except OSError:
+            return None
+        found = re.search(r"^VmRSS:\s+(\d+) kB", text, re.MULTILINE)
+        return int(found.group(1)) if found else None
 
     def tail(self, lines: int = 15) -> str:
         try:
@@ -176,6 +208,7 @@ def run(launch: LaunchFile, args: argparse.Namespace, out: Path) -> int:
     startup_failed = False
     show = not args.quiet
     view: Any = None
+    memory = MemoryWatch(children, out / "logs" / "memory.tsv")
     try:
         with ZenohTransport(launch.transport) as transport:
             monitor = Monitor(launch.cell_config.n, transport)
@@ -195,6 +228,9 @@ def run(launch: LaunchFile, args: argparse.Namespace, out: Path) -> int:
             failed, startup_failed = _wait_ready(launch, monitor, children, names, stop,
                                                  reason)
             if failed is None and not startup_failed and not stop.is_set():
+                memory.start()
+                if show:
+                    print(f"memory at start (VmRSS): {memory.line(memory.first())}", flush=True)
                 monitor.take_events()  # the start-up's tokens
                 failed = follow(launch.cell_config.n, monitor, lambda: _dead(children),
                                 cycles, stop, show,
@@ -202,6 +238,10 @@ def run(launch: LaunchFile, args: argparse.Namespace, out: Path) -> int:
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+        last = memory.stop()
+        if show and last:
+            print(f"memory at the end (VmRSS): {memory.line(last)}; every sample in "
+                  f"{memory.path}", flush=True)
         by_name = {c.spec.name: c for c in children}
         for name in STOP_ORDER:
             if name in by_name:
@@ -213,12 +253,88 @@ def run(launch: LaunchFile, args: argparse.Namespace, out: Path) -> int:
     if failed is not None:
         what = (f"exited with code {failed.exit_code}" if failed.exit_code is not None
                 else reason["why"])
-        print(f"vision-rc launch: required service {failed.spec.name!r} {what}; stopped the "
-              f"others. Last lines of {failed.log_path}:\n{failed.tail()}", file=sys.stderr)
+        why = failed.extra.get("why")
+        print(f"vision-rc launch: required service {failed.spec.name!r} {what}"
+              f"{f' ({why})' if why else ''}; stopped the others. Last lines of "
+              f"{failed.log_path}:\n{failed.tail()}", file=sys.stderr)
         if failed.spec.name == "recorder":
             _salvage(failed)
+        if memory.started:  # the cell ran: the summary of the cycles it completed
+            _summary_after_failure(out, cycles, args, show)
         return 1
     return _finish(out, children, cycles, args, show, reason["why"])
+
+
+def _summary_after_failure(out: Path, cycles: int, args: argparse.Namespace,
+                           show: bool) -> None:
+    """After a fatal death: ``summary.json`` and ``report.png`` of the complete cycles in
+    the log (launch exits 1 all the same)."""
+    if not (out / "run.mcap").is_file():
+        return
+    written = _write_outputs(out, cycles, args, show)
+    if written != 1:
+        done = json.loads((out / "summary.json").read_text())["cycles"]
+        print(f"vision-rc launch: wrote the summary of the {len(done)} complete cycle(s) "
+              f"before the failure to {out / 'summary.json'}", file=sys.stderr, flush=True)
+
+
+#: launch samples the services' resident memory this often (s)
+MEMORY_SAMPLE_S = 2.0
+
+
+class MemoryWatch:
+    """Every service's VmRSS, sampled while the cell runs, into a tab-separated file
+    (``time_s`` since the start, then one column per service, kB)."""
+
+    def __init__(self, children: Sequence[Child], path: Path,
+                 every_s: float = MEMORY_SAMPLE_S) -> None:
+        self.children = list(children)
+        self.path = path
+        self.every_s = every_s
+        self.started = False
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._t0 = 0.0
+        self._samples: list[dict[str, int | None]] = []
+
+    def sample(self) -> dict[str, int | None]:
+        row = {c.spec.name: c.rss_kb() for c in self.children}
+        self._samples.append(row)
+        with open(self.path, "a") as f:
+            f.write("\t".join([f"{time.monotonic() - self._t0:.1f}",
+                               *(str(v) if v is not None else "-" for v in row.values())])
+                    + "\n")
+        return row
+
+    def start(self) -> None:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.path.write_text("\t".join(["time_s", *(c.spec.name for c in self.children)])
+                             + "\n")
+        self._t0 = time.monotonic()
+        self.started = True
+        self.sample()
+        self._thread = threading.Thread(target=self._run, name="memory", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.every_s):
+            self.sample()
+
+    def first(self) -> dict[str, int | None]:
+        return self._samples[0] if self._samples else {}
+
+    def stop(self) -> dict[str, int | None]:
+        """Stop sampling; the last sample (taken now, before the services stop)."""
+        if not self.started or self._thread is None:
+            return {}
+        self._stop.set()
+        self._thread.join()
+        return self.sample()
+
+    @staticmethod
+    def line(row: dict[str, int | None]) -> str:
+        return ", ".join(f"{name} {'-' if kb is None else f'{kb / 1024:.1f} MB'}"
+                         for name, kb in row.items())
 
 
 def _wait_ready(launch: LaunchFile, monitor: Monitor, children: Sequence[Child],
@@ -264,9 +380,6 @@ def _finish(out: Path, children: Sequence[Child], cycles: int, args: argparse.Na
                 print(f"vision-rc launch: {child.spec.name} exited with {child.exit_code}"
                       f"{' (killed after the grace period)' if child.killed else ''}; last "
                       f"lines of {child.log_path}:\n{child.tail()}", file=sys.stderr)
-    recorder = next((c for c in children if c.spec.name == "recorder"), None)
-    if recorder is not None and recorder.extra.get("restarts", 0):
-        code = _join_parts(out, recorder) or code
     written = _write_outputs(out, cycles, args, show)
     if written == NOTHING_LEARNED:
         return code or written  # a dead service's 1 says more
@@ -277,36 +390,10 @@ def _finish(out: Path, children: Sequence[Child], cycles: int, args: argparse.Na
 NOTHING_LEARNED = 3
 
 
-def _join_parts(out: Path, recorder: Child) -> int:
-    """A restarted recorder left the run in parts: the salvage of each crashed file and
-    the last, finished one. Join them into ``run.mcap`` (the first crashed file is kept as
-    ``run.crashed.mcap``) so the summary and report cover the whole run."""
-    from vision_rc.apps.logtools import merge
-
-    restarts = recorder.extra["restarts"]
-    first = out / "run.mcap"
-    parts = [first.with_name("run.recovered.mcap")]
-    parts += [out / f"run.restart{k}.recovered.mcap" for k in range(1, restarts)]
-    parts.append(out / f"run.restart{restarts}.mcap")
-    missing = [p.name for p in parts if not p.is_file()]
-    if missing:
-        print(f"vision-rc launch: cannot join the recorder's parts: {', '.join(missing)} "
-              "missing", file=sys.stderr)
-        return 1
-    first.replace(first.with_name("run.crashed.mcap"))
-    try:
-        count = merge(parts, first)
-    except DecodeError as exc:
-        print(f"vision-rc launch: cannot join the recorder's parts: {exc}", file=sys.stderr)
-        return 1
-    print(f"vision-rc launch: the recorder was restarted {restarts} time(s): joined "
-          f"{', '.join(p.name for p in parts)} ({count} messages) into {first}",
-          file=sys.stderr, flush=True)
-    return 0
-
-
-#: a restartable service is restarted at most this many times
-MAX_RESTARTS = 3
+#: a restartable service is restarted at most this many times within
+#: :data:`RESTART_WINDOW_S`; one more crash in that window stops the set
+RESTART_LIMIT = 3
+RESTART_WINDOW_S = 60.0
 
 
 def _mcap_out(child: Child) -> Path | None:
@@ -316,46 +403,65 @@ def _mcap_out(child: Child) -> Path | None:
     return Path(child.argv[child.argv.index("--out") + 1])
 
 
-def _salvage(child: Child) -> None:
-    """Recover what is whole of a dead recorder's log next to it, and say how much."""
-    from vision_rc.apps.logtools import recover
-
-    src = _mcap_out(child)
+def _salvage(child: Child, src: Path | None = None) -> None:
+    """Replace a dead recorder's unfinished segment by what is whole of it (a finished
+    MCAP; the raw file kept as ``<stem>.crashed.mcap``), and say how much."""
+    src = src or _mcap_out(child)
     if src is None or not src.is_file():
         return
-    dst = src.with_name(src.stem + ".recovered.mcap")
-    stats = recover(src, dst)
+    raw = crashed_name(src)
+    src.replace(raw)
+    stats = recover(raw, src)
     print(f"vision-rc launch: salvaged {stats.messages} messages ({stats.chunks} whole "
-          f"chunks, {stats.bad_chunks} damaged) of the recorder's unfinished {src} into "
-          f"{dst}", file=sys.stderr, flush=True)
+          f"chunks, {stats.bad_chunks} damaged) of the recorder's unfinished {src.name} "
+          f"into {src} (the raw file kept as {raw.name})", file=sys.stderr, flush=True)
 
 
 def _dead(children: Sequence[Child]) -> Child | None:
-    """A required service that died (a restartable one is restarted instead)."""
+    """A required service that died and is not restarted (a restartable one is restarted
+    while it crashes at most :data:`RESTART_LIMIT` times within :data:`RESTART_WINDOW_S`)."""
     for child in children:
-        if child.poll() is None:
+        if child.poll() is None or child.extra.get("let_go"):
             continue
-        restarts = child.extra.get("restarts", 0)
-        if child.spec.restartable and restarts < MAX_RESTARTS:
-            print(f"vision-rc launch: {child.spec.name} exited with {child.exit_code}; "
-                  f"restarting it ({restarts + 1}/{MAX_RESTARTS})", file=sys.stderr, flush=True)
-            if child.log_file is not None:
-                child.log_file.close()
-            child.log_path = child.log_path.with_name(
-                f"{child.spec.name}.restart{restarts + 1}.log")
-            child.extra["restarts"] = restarts + 1
-            mcap = _mcap_out(child)
-            if mcap is not None:  # a restarted recorder must not overwrite the crashed log
-                _salvage(child)
-                child.argv[child.argv.index("--out") + 1] = str(
-                    mcap.with_name(f"run.restart{restarts + 1}.mcap"))
-            child.start()
+        now = time.monotonic()
+        crashes = [t for t in child.extra.get("crashes", []) if now - t < RESTART_WINDOW_S]
+        crashes.append(now)
+        child.extra["crashes"] = crashes
+        if child.spec.restartable and len(crashes) <= RESTART_LIMIT:
+            _restart(child, len(crashes))
             continue
+        if child.spec.restartable:
+            child.extra["why"] = (f"crashed {len(crashes)} times within "
+                                  f"{RESTART_WINDOW_S:.0f} s; restarted at most "
+                                  f"{RESTART_LIMIT} times in that window")
         if child.spec.required:
-            print(f"vision-rc launch: {child.spec.name} exited with {child.exit_code}; "
-                  "stopping the set", file=sys.stderr, flush=True)
+            why = child.extra.get("why")
+            print(f"vision-rc launch: {child.spec.name} exited with {child.exit_code}"
+                  f"{f' ({why})' if why else ''}; stopping the set",
+                  file=sys.stderr, flush=True)
             return child
+        child.extra["let_go"] = True  # not required: the set goes on without it
     return None
+
+
+def _restart(child: Child, in_window: int) -> None:
+    """Start ``child`` again with a new log; a recorder in a new segment, after which
+    its crashed one is salvaged."""
+    restarts = child.extra.get("restarts", 0) + 1
+    child.extra["restarts"] = restarts
+    print(f"vision-rc launch: {child.spec.name} exited with {child.exit_code}; restarting "
+          f"it ({in_window}/{RESTART_LIMIT}) -- restart {restarts} of the run; at most "
+          f"{RESTART_LIMIT} within {RESTART_WINDOW_S:.0f} s", file=sys.stderr, flush=True)
+    if child.log_file is not None:
+        child.log_file.close()
+    child.log_path = child.log_path.with_name(f"{child.spec.name}.restart{restarts}.log")
+    crashed = _mcap_out(child)
+    if crashed is not None:  # the recorder goes on in the next segment at once
+        first = crashed.parent / "run.mcap"
+        child.argv[child.argv.index("--out") + 1] = str(segment_name(first, restarts))
+    child.start()
+    if crashed is not None:
+        _salvage(child, crashed)
 
 
 def _write_outputs(out: Path, cycles: int, args: argparse.Namespace, show: bool) -> int:
@@ -376,7 +482,8 @@ def _write_outputs(out: Path, cycles: int, args: argparse.Namespace, show: bool)
         print(f"{speed[0]:.1f} s of cell time in {speed[1]:.1f} s of wall time "
               f"({speed[0] / speed[1]:.2f}x real time)", flush=True)
     if show:
-        print(f"wrote {mcap}, {out / 'summary.json'}, {out / 'report.png'}", flush=True)
+        logs = ", ".join(str(seg) for seg in run_log.segments) or str(mcap)
+        print(f"wrote {logs}, {out / 'summary.json'}, {out / 'report.png'}", flush=True)
     missing = [name for name in msg.TOPICS if run_log.topics.get(name, 0) == 0]
     if missing and show:
         print(f"note: no messages on {', '.join(missing)}", flush=True)
@@ -402,6 +509,67 @@ def _cell_check(launch: LaunchFile) -> str | None:
             f"{launch.path}`, or --no-check):\n{result.text(failures_only=True)}")
 
 
+#: what ``--entry`` takes to pick a free loopback port
+AUTO_ENTRY = "auto"
+
+
+def free_entry(host: str = "127.0.0.1") -> str:
+    """A loopback entry endpoint on a port nothing listens on now (``--entry auto``)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind((host, 0))
+        port = sock.getsockname()[1]
+    return f"tcp/{host}:{port}"
+
+
+def entry_lock_path(entry: str) -> Path:
+    """The lock file of an entry endpoint: one per endpoint and user, in the temp folder."""
+    key = re.sub(r"[^A-Za-z0-9.]+", "_", entry.replace("localhost", "127.0.0.1"))
+    return Path(tempfile.gettempdir()) / f"vision-rc-{os.getuid()}" / f"entry-{key}.lock"
+
+
+@dataclass
+class EntryLock:
+    """An entry endpoint held by this launch (an exclusive ``flock`` on its lock file,
+    released when the process ends, however it ends); ``holder`` says who holds it."""
+
+    path: Path
+    fd: int
+
+    def release(self) -> None:
+        if self.fd >= 0:
+            with contextlib.suppress(OSError):
+                os.ftruncate(self.fd, 0)
+            os.close(self.fd)
+            self.fd = -1
+
+
+def claim_entry(launch: LaunchFile, out: Path) -> EntryLock | str:
+    """Hold ``launch``'s entry endpoint for this cell, or why not: the message naming the
+    cell that holds it (cell, launch file, pid, run folder) and how to pick another."""
+    path = entry_lock_path(launch.entry)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        try:
+            holder = json.loads(path.read_text() or "{}")
+        except (OSError, json.JSONDecodeError):
+            holder = {}
+        who = (f"cell {holder.get('cell', '?')!r} (launch file {holder.get('launch_file', '?')}"
+               f", launch pid {holder.get('pid', '?')}, run folder {holder.get('out', '?')})")
+        return (f"the entry endpoint {launch.entry} is taken by the running {who}: one cell "
+                f"per entry endpoint. Stop that cell, or start this one on another endpoint: "
+                f"--entry tcp/127.0.0.1:PORT (a free PORT; [cell] entry in the launch file), "
+                f"or --entry auto to pick a free one (lock file {path})")
+    os.ftruncate(fd, 0)
+    os.write(fd, json.dumps({"cell": launch.cell, "launch_file": str(launch.path),
+                             "pid": os.getpid(), "out": str(out), "entry": launch.entry,
+                             "started": time.strftime("%Y-%m-%d %H:%M:%S")}).encode())
+    return EntryLock(path, fd)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="vision-rc launch", description=__doc__.splitlines()[0],
@@ -416,7 +584,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--paper", action="store_true",
                         help="every parameter of the paper's Scenario B (T = 1 s)")
     parser.add_argument("--seed", type=int)
-    parser.add_argument("--entry", help="entry endpoint, e.g. tcp/127.0.0.1:7447")
+    parser.add_argument("--entry", help="entry endpoint, e.g. tcp/127.0.0.1:7447, or 'auto' "
+                        "(a free loopback port); one cell per endpoint on a machine")
     parser.add_argument("--zenoh-config", type=Path)
     parser.add_argument("--cell")
     parser.add_argument("--n", type=int)
@@ -448,19 +617,30 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.cycles is not None and args.cycles < 1:
         print("vision-rc launch: --cycles must be >= 1", file=sys.stderr)
         return 2
+    if args.entry == AUTO_ENTRY:
+        args.entry = free_entry()
+        print(f"vision-rc launch: --entry auto: the cell's entry endpoint is {args.entry}",
+              flush=True)
     try:
         launch = with_cli_overrides(load_launch_file(args.launch_file), args)
     except ConfigError as exc:
         print(f"vision-rc launch: {exc}", file=sys.stderr)
         return 2
-    if not args.no_check:
-        refused = _cell_check(launch)
-        if refused is not None:
-            print(f"vision-rc launch: {refused}", file=sys.stderr)
-            return 2
-    out = args.out or Path("runs") / time.strftime("%Y%m%d-%H%M%S")
-    out.mkdir(parents=True, exist_ok=True)
-    return run(launch, args, out.resolve())
+    out = (args.out or Path("runs") / time.strftime("%Y%m%d-%H%M%S")).resolve()
+    entry = claim_entry(launch, out)
+    if isinstance(entry, str):
+        print(f"vision-rc launch: {entry}", file=sys.stderr)
+        return 2
+    try:
+        if not args.no_check:
+            refused = _cell_check(launch)
+            if refused is not None:
+                print(f"vision-rc launch: {refused}", file=sys.stderr)
+                return 2
+        out.mkdir(parents=True, exist_ok=True)
+        return run(launch, args, out)
+    finally:
+        entry.release()
 
 
 if __name__ == "__main__":

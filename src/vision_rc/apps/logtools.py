@@ -10,16 +10,26 @@ a finished, indexed MCAP (lz4, CRCs on).
 every CRC checked and raises :class:`~vision_rc.errors.DecodeError` naming the file, the
 byte offset and what is wrong (truncated, a damaged chunk, not an MCAP at all), so a tool
 can refuse a damaged log with a message instead of a decompressor's traceback.
+
+A run's log may come in segments: a recorder that launch restarted after a crash
+continues in ``run-1.mcap``, then ``run-2.mcap``, ... next to ``run.mcap`` (launch
+replaces each crashed segment by its salvage, the raw file kept as ``<stem>.crashed.mcap``,
+so every segment is a finished MCAP). :func:`segments` lists them and
+:func:`segment_messages` reads them as one log; ``vision-rc report`` and ``vision-rc play``
+given ``run.mcap`` read every segment.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import heapq
 import struct
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import zstandard
 from mcap.exceptions import EndOfFile, InvalidMagic, McapError
@@ -29,8 +39,9 @@ from mcap.writer import CompressionType, Writer
 
 from vision_rc.errors import DecodeError
 
-__all__ = ["CHUNK_ERRORS", "LogCheck", "RecoverStats", "check_log", "damage_error", "main",
-           "merge", "recover"]
+__all__ = ["CHUNK_ERRORS", "LogCheck", "RecoverStats", "check_log", "crashed_name",
+           "damage_error", "main", "merge", "recover", "segment_messages", "segment_name",
+           "segments"]
 
 #: what a damaged chunk raises while it is decompressed and split into records (lz4
 #: raises RuntimeError, zstandard its own ZstdError)
@@ -38,6 +49,42 @@ CHUNK_ERRORS = (McapError, ValueError, struct.error, RuntimeError, EOFError,
                 zstandard.ZstdError)
 #: the MCAP magic's length: the first record starts after it
 MAGIC_SIZE = 8
+
+
+def segment_name(first: Path, k: int) -> Path:
+    """Segment ``k`` of the run log ``first`` (0: ``first`` itself; ``run-1.mcap``, ...)."""
+    p = Path(first)
+    return p if k == 0 else p.with_name(f"{p.stem}-{k}{p.suffix}")
+
+
+def crashed_name(segment: Path) -> Path:
+    """Where launch keeps the raw file of a crashed segment (``run.crashed.mcap``)."""
+    p = Path(segment)
+    return p.with_name(f"{p.stem}.crashed{p.suffix}")
+
+
+def segments(first: Path) -> list[Path]:
+    """The segments of the run log ``first``: itself, then ``<stem>-1``, ``<stem>-2``, ...
+    as long as they exist (a restarted recorder's continuation)."""
+    out = [Path(first)]
+    while (nxt := segment_name(first, len(out))).is_file():
+        out.append(nxt)
+    return out
+
+
+def segment_messages(first: Path) -> Iterator[tuple[Any, Any, Any]]:
+    """``(schema, channel, message)`` of every segment of ``first``, in log-time order
+    (the mcap reader's ``iter_messages`` over the whole run)."""
+    from mcap.reader import make_reader
+
+    with contextlib.ExitStack() as files:
+        streams = []
+        for k, path in enumerate(segments(first)):
+            reader = make_reader(files.enter_context(open(path, "rb")))
+            streams.append(((m.log_time, k, i, (s, c, m)) for i, (s, c, m)
+                            in enumerate(reader.iter_messages(log_time_order=True))))
+        for *_key, item in heapq.merge(*streams):
+            yield item
 
 
 @dataclass(frozen=True)

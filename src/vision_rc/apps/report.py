@@ -107,7 +107,7 @@ class Scorer:
 
 @dataclass
 class RunLog:
-    """What the report reads from one MCAP file."""
+    """What the report reads from a run log (one MCAP file, or its segments)."""
 
     meta: dict[str, Any]
     scorer: Scorer
@@ -116,6 +116,8 @@ class RunLog:
     topics: dict[str, int]
     #: (wall-clock log time, sim stamp) of every truth/error, for the speed figure
     clock: list[tuple[int, int]] = field(default_factory=list)
+    #: the files read: the log and the segments that continue it
+    segments: list[Path] = field(default_factory=list)
 
     def speed(self) -> tuple[float, float] | None:
         """(simulated seconds, wall seconds) between the first and last scored via-point."""
@@ -133,11 +135,13 @@ def _meta_value(text: str) -> Any:
 
 
 def read_run(path: str | Path) -> RunLog:
-    """Read a run log (raises DecodeError for a file that is not a finished MCAP)."""
+    """Read a run log and the segments that continue it (``run-1.mcap``, ...: a restarted
+    recorder's, :func:`vision_rc.apps.logtools.segments`); raises DecodeError for a file
+    that is not a finished MCAP, naming it."""
     from mcap.exceptions import McapError
     from mcap.reader import make_reader
 
-    from vision_rc.apps.logtools import CHUNK_ERRORS, damage_error
+    from vision_rc.apps.logtools import CHUNK_ERRORS, damage_error, segments
 
     p = Path(path)
     meta: dict[str, Any] = {}
@@ -146,52 +150,59 @@ def read_run(path: str | Path) -> RunLog:
     via_task = None
     topics: dict[str, int] = defaultdict(int)
     bad = 0
+    parts = segments(p)
+    current = p
+    scorer: Scorer | None = None
     try:
-        with open(p, "rb") as f:
-            reader = make_reader(f)
-            for record in reader.iter_metadata():
-                if record.name == "vision_rc.run":
-                    meta = {k: _meta_value(v) for k, v in record.metadata.items()}
-            if "n" not in meta:
-                raise DecodeError(f"{p}: no vision_rc.run metadata; not a vision_rc run log")
-            scorer = Scorer(int(meta["n"]))
-            for _schema, channel, message in reader.iter_messages():
-                name = channel.topic.lstrip("/")
-                topics[name] += 1
-                if name not in (msg.TRACKER_ERROR, msg.TRUTH_ERROR, msg.TRUTH_MARKER_POSE,
-                                msg.SCENE):
-                    continue
-                try:
-                    decoded = msg.decode(name, message.data)
-                except DecodeError:
-                    bad += 1
-                    continue
-                if isinstance(decoded, msg.PoseError):
-                    scorer.add_measured(decoded)
-                elif isinstance(decoded, msg.TruthError):
-                    scorer.add_true(decoded)
-                    clock.append((message.log_time, decoded.stamp_ns))
-                elif isinstance(decoded, msg.PoseStamped):
-                    truth_poses.append((decoded.stamp_ns, decoded.T))
-                elif isinstance(decoded, msg.Scene):
-                    for ent in decoded.entities:
-                        if ent.id == "via/task":
-                            via_task = ent.points
+        for current in parts:
+            with open(current, "rb") as f:
+                reader = make_reader(f)
+                if scorer is None:
+                    for record in reader.iter_metadata():
+                        if record.name == "vision_rc.run":
+                            meta = {k: _meta_value(v) for k, v in record.metadata.items()}
+                    if "n" not in meta:
+                        raise DecodeError(f"{p}: no vision_rc.run metadata; not a vision_rc "
+                                          "run log")
+                    scorer = Scorer(int(meta["n"]))
+                for _schema, channel, message in reader.iter_messages():
+                    name = channel.topic.lstrip("/")
+                    topics[name] += 1
+                    if name not in (msg.TRACKER_ERROR, msg.TRUTH_ERROR, msg.TRUTH_MARKER_POSE,
+                                    msg.SCENE):
+                        continue
+                    try:
+                        decoded = msg.decode(name, message.data)
+                    except DecodeError:
+                        bad += 1
+                        continue
+                    if isinstance(decoded, msg.PoseError):
+                        scorer.add_measured(decoded)
+                    elif isinstance(decoded, msg.TruthError):
+                        scorer.add_true(decoded)
+                        clock.append((message.log_time, decoded.stamp_ns))
+                    elif isinstance(decoded, msg.PoseStamped):
+                        truth_poses.append((decoded.stamp_ns, decoded.T))
+                    elif isinstance(decoded, msg.Scene):
+                        for ent in decoded.entities:
+                            if ent.id == "via/task":
+                                via_task = ent.points
     except OSError as exc:
-        raise DecodeError(f"{p}: cannot read: {exc.strerror or exc}") from None
+        raise DecodeError(f"{current}: cannot read: {exc.strerror or exc}") from None
     except KeyError as exc:
-        raise DecodeError(f"{p}: not a readable MCAP file ({type(exc).__name__}: {exc}); "
-                          "an unfinished log can be salvaged with `vision-rc log recover`"
+        raise DecodeError(f"{current}: not a readable MCAP file ({type(exc).__name__}: {exc});"
+                          " an unfinished log can be salvaged with `vision-rc log recover`"
                           ) from None
     except (McapError, *CHUNK_ERRORS) as exc:
-        raise damage_error(p, exc) from None
+        raise damage_error(current, exc) from None
+    assert scorer is not None  # the first segment always exists or OSError was raised
     meta["undecodable_messages"] = bad
     if via_task is not None and len(via_task) != int(meta["n"]):
         raise DecodeError(f"{p}: the run metadata says n = {meta['n']} via-points but the "
                           f"scene's via/task holds {len(via_task)}; the log is inconsistent "
                           "(metadata from another run?)")
     truth_poses.sort(key=lambda item: item[0])
-    return RunLog(meta, scorer, truth_poses, via_task, dict(topics), clock)
+    return RunLog(meta, scorer, truth_poses, via_task, dict(topics), clock, parts)
 
 
 def summary(run: RunLog, max_cycles: int | None = None) -> dict[str, Any]:
@@ -361,7 +372,8 @@ def row(c: dict[str, Any]) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="vision-rc report", description=__doc__.splitlines()[0])
-    parser.add_argument("mcap", type=Path, help="run log (runs/<name>/run.mcap)")
+    parser.add_argument("mcap", type=Path, help="run log (runs/<name>/run.mcap; the segments "
+                        "run-1.mcap, ... of a restarted recorder are read with it)")
     parser.add_argument("--out", type=Path, help="output folder (default: beside the log)")
     parser.add_argument("--summary", type=Path, help="summary.json path (default OUT/summary.json)")
     parser.add_argument("--cycles", type=int, help="only the first K complete cycles")
@@ -380,6 +392,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not args.no_plot:
         write_report(run, out / "report.png", args.cycles)
     print(table(result))
+    if len(run.segments) > 1:
+        print(f"read {len(run.segments)} segments: "
+              f"{', '.join(seg.name for seg in run.segments)}")
     speed = run.speed()
     if speed is not None:
         print(f"{speed[0]:.1f} s of cell time in {speed[1]:.1f} s of wall time: "

@@ -41,6 +41,7 @@ from vision_rc.wire.transport import DEFAULT_ENTRY, TransportConfig
 __all__ = [
     "CLI_OVERRIDES",
     "LAUNCH_FIELDS",
+    "RESTARTABLE_BY_DEFAULT",
     "SERVICE_NAMES",
     "STOP_ORDER",
     "FaultInjection",
@@ -70,16 +71,27 @@ CONSUMERS = {
 DEFAULT_LAUNCH_FILE = Path("services/cell.toml")
 
 
+#: the services launch restarts after a crash unless the launch file says
+#: ``restartable = false``: they hold no state a restart loses (the tracker measures each
+#: frame on its own, a camera streams, a restarted recorder writes a new segment). The
+#: sim (the robot) and the rc (its learned control points) stay fatal.
+RESTARTABLE_BY_DEFAULT = ("tracker", "camera", "recorder")
+
+
 @dataclass(frozen=True)
 class ServiceSpec:
-    """One process of the set."""
+    """One process of the set; ``restartable`` None takes :data:`RESTARTABLE_BY_DEFAULT`."""
 
     name: str
     required: bool = True
-    restartable: bool = False
+    restartable: bool | None = None
     args: tuple[str, ...] = ()
     #: runs on another host: launch does not start it, the others still wait for it
     remote: bool = False
+
+    def __post_init__(self) -> None:
+        if self.restartable is None:
+            object.__setattr__(self, "restartable", self.name in RESTARTABLE_BY_DEFAULT)
 
 
 @dataclass(frozen=True)
@@ -287,6 +299,7 @@ LAUNCH_FIELDS: dict[str, tuple[str, ...]] = {
            "outlier_gate_m",
            "outlier_gate_deg", "step_persist", "learned", "learning", "save_learned"),
     "sim": ("mode", "camera_rate_hz", "truth_rate_hz", "camera"),
+    "tracker": ("via_tolerance_ms",),  # read by vision_rc.services.tracker.via_tolerance_ns
     "recorder": ("compression",),
     "faults": ("marker_hidden_share", "camera_bump_at_s", "camera_bump_m", "camera_bump_deg",
                "tracker_outlier_share"),
@@ -344,7 +357,8 @@ def _services(data: dict[str, Any], where: str) -> tuple[ServiceSpec, ...]:
             raise ConfigError(f"{w}: name {name!r}; expected one of {', '.join(SERVICE_NAMES)}")
         args = get_field(entry, "args", list, w, [])
         services.append(ServiceSpec(name, bool(get_field(entry, "required", bool, w, True)),
-                                    bool(get_field(entry, "restartable", bool, w, False)),
+                                    bool(get_field(entry, "restartable", bool, w,
+                                                   name in RESTARTABLE_BY_DEFAULT)),
                                     tuple(str(a) for a in args),
                                     bool(get_field(entry, "remote", bool, w, False))))
     if len({s.name for s in services}) != len(services):

@@ -40,7 +40,8 @@ PROFILE = "vision_rc"
 
 
 class McapRecorder:
-    """An MCAP writer over a file, with every channel of :data:`TOPICS` registered."""
+    """An MCAP writer over a file, with every channel of :data:`TOPICS` registered (each
+    schema once, however many channels carry it: dedupe by name, encoding and data)."""
 
     def __init__(self, stream: BinaryIO, *, compression: str = "lz4",
                  chunk_size: int = 1 << 20, metadata: dict[str, str] | None = None) -> None:
@@ -51,9 +52,13 @@ class McapRecorder:
                               enable_crcs=True, enable_data_crcs=True)
         self._writer.start(profile=PROFILE, library=f"vision_rc/{__version__}")
         self._channels: dict[str, int] = {}
+        schemas: dict[tuple[str, str, bytes], int] = {}  # one Schema record per schema
         for name, topic in TOPICS.items():
-            schema_id = self._writer.register_schema(
-                name=topic.schema_name, encoding=SchemaEncoding.Protobuf, data=schema_data(name))
+            key = (topic.schema_name, SchemaEncoding.Protobuf, schema_data(name))
+            if key not in schemas:
+                schemas[key] = self._writer.register_schema(name=key[0], encoding=key[1],
+                                                            data=key[2])
+            schema_id = schemas[key]
             self._channels[name] = self._writer.register_channel(
                 topic=topic.mcap_topic, message_encoding=MessageEncoding.Protobuf,
                 schema_id=schema_id, metadata={"zenoh_key": name})
