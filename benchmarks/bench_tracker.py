@@ -512,6 +512,42 @@ def real_data_table() -> None:
               f"{max(rel) * 100:.2f} | {flips} |")
 
 
+def facing_table(scene: FloatingMarkerScene, spec: MarkerSpec, n: int,
+                 rng: np.random.Generator) -> None:
+    """The marker facing the camera as the workspace main job holds it (1.2-1.3 m, tilt
+    within 1.2 deg): PnP knows little of the tilt there, so the orientation is the depth
+    plane's. The tracker's edge-fit fusion against the fixed 0.1 px corner noise, same
+    frames."""
+    poses = []
+    for _ in range(n):
+        truth = np.eye(4)
+        truth[:3, :3] = Rotation.from_euler("xyz", [180 + rng.uniform(-1.2, 1.2),
+                                                    rng.uniform(-1.2, 1.2), rng.uniform(-3, 3)],
+                                            degrees=True).as_matrix()
+        truth[:3, 3] = [rng.uniform(-0.15, 0.15), rng.uniform(-0.1, 0.1), rng.uniform(1.2, 1.3)]
+        poses.append(truth)
+    frames = [scene.render(T, stamp_ns=k * 10**9) for k, T in enumerate(poses)]
+    print(f"\n### Facing the camera as in the main job ({n} frames, 1.2-1.3 m, tilt within "
+          f"1.2 deg, Xtion noise)\n")
+    print("| fusion | accepted | pos RMS (mm) | rot RMS (deg) | rot max (deg) |")
+    print("|---|---|---|---|---|")
+    for name, config in (("corners weighed by their edge fit (tracker default)",
+                          TrackerConfig(marker=spec)),
+                         ("fixed corner noise 0.1 px (baseline)",
+                          TrackerConfig(marker=spec, edge_covariance=False))):
+        tracker = Tracker(config)
+        pos, rot = [], []
+        for truth, frame in zip(poses, frames, strict=True):
+            tracker.reset()
+            result = tracker.process(frame)
+            if result.accepted:
+                p, r, _ = errors(truth, result.camera_T_marker)
+                pos.append(p)
+                rot.append(r)
+        print(f"| {name} | {len(rot)}/{n} | {rms(pos) * 1e3:.3f} | {rms(rot):.3f} | "
+              f"{max(rot, default=float('nan')):.3f} |")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="small samples (a smoke run)")
@@ -519,8 +555,8 @@ def main() -> int:
     parser.add_argument("--marker-side", type=float, metavar="M",
                         help="override calib/marker.yaml's side_m (marker-size study)")
     parser.add_argument("--skip", nargs="*", default=[],
-                        choices=["refinement", "accuracy", "flips", "speed", "real", "grid",
-                                 "camera"],
+                        choices=["refinement", "accuracy", "flips", "facing", "speed", "real",
+                                 "grid", "camera"],
                         help="sections to leave out")
     args = parser.parse_args()
     n_cell, n_flip, n_ref, repeats = (6, 100, 20, 1) if args.quick else (25, 1000, 60, 3)
@@ -543,6 +579,8 @@ def main() -> int:
             accuracy_table(scene, spec, n_cell, rng, keep)
         if "flips" not in args.skip:
             flip_table(scene, spec, n_flip, rng)
+        if "facing" not in args.skip:
+            facing_table(scene, spec, 10 if args.quick else 40, rng)
         if "speed" not in args.skip:
             if not keep:
                 keep = [scene.render(scene.random_pose(rng, rng.uniform(1.0, 1.5),
