@@ -540,7 +540,7 @@ def facing_table(scene: FloatingMarkerScene, spec: MarkerSpec, n: int,
         for truth, frame in zip(poses, frames, strict=True):
             tracker.reset()
             result = tracker.process(frame)
-            if result.accepted:
+            if result.accepted and result.camera_T_marker is not None:
                 p, r, _ = errors(truth, result.camera_T_marker)
                 pos.append(p)
                 rot.append(r)
