@@ -4,7 +4,8 @@ Each is the reference adapter (:mod:`vision_rc.adapters.kinematic`) with one fau
 
 - ``degrees``: joint states in degrees instead of radians;
 - ``stale-stamps``: every joint state (and status) carries the same stamp;
-- ``ignores-hold``: on an underrun the robot keeps moving at its last velocity.
+- ``ignores-hold``: on an underrun the robot keeps moving at its last velocity;
+- ``trusts-anyone``: given the run secret, it still executes any well-formed chunk.
 
 Run one as a process: ``python tests/adapters/broken_adapters.py FAULT [adapter args]``.
 """
@@ -35,10 +36,21 @@ class IgnoresHoldRobot(KinematicRobot):
         self.q = self.q + self.v * (self.Ts_ns * 1e-9)
 
 
+class TrustsAnyoneRobot(KinematicRobot):
+    @property  # type: ignore[override]
+    def verifier(self) -> None:
+        return None
+
+    @verifier.setter
+    def verifier(self, _value: object) -> None:
+        pass  # the secret it is given is thrown away
+
+
 FAULTS: dict[str, type[KinematicRobot]] = {
     "degrees": DegreesRobot,
     "stale-stamps": StaleStampsRobot,
     "ignores-hold": IgnoresHoldRobot,
+    "trusts-anyone": TrustsAnyoneRobot,
 }
 
 if __name__ == "__main__":

@@ -1,4 +1,5 @@
-"""Processes for the adapter tests: each test its own loopback port (never 7447)."""
+"""Processes for the adapter tests: each test its own loopback port (never 7447) and its
+own run secret (the adapter and the check are given the same ``--secret-file``)."""
 
 from __future__ import annotations
 
@@ -12,6 +13,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+
+from vision_rc.wire.auth import RunSecret
 
 ROOT = Path(__file__).resolve().parents[2]
 HERE = Path(__file__).resolve().parent
@@ -34,18 +37,22 @@ def _popen(args: list[str]) -> subprocess.Popen[bytes]:
 class Cell:
     """Starts one adapter and runs ``vision-rc adapter check`` against it."""
 
-    def __init__(self) -> None:
+    def __init__(self, folder: Path) -> None:
         self.entry = f"tcp/127.0.0.1:{free_port()}"
         self.started: list[subprocess.Popen[bytes]] = []
+        self.secret_file = RunSecret.new().write(folder / "run-secret")
 
-    def start(self, *args: str) -> subprocess.Popen[bytes]:
-        """``start("-m", "vision_rc.apps.cli", "service", "sim", ...)``; --entry is added."""
-        proc = _popen([*args, "--entry", self.entry])
+    def start(self, *args: str, secret: bool = True) -> subprocess.Popen[bytes]:
+        """``start("-m", "vision_rc.apps.cli", "service", "sim", ...)``; --entry is added,
+        and the run secret (``secret=False``: ``--insecure``)."""
+        auth = ["--secret-file", str(self.secret_file)] if secret else ["--insecure"]
+        proc = _popen([*args, "--entry", self.entry, *auth])
         self.started.append(proc)
         return proc
 
-    def sim(self, *args: str) -> subprocess.Popen[bytes]:
-        return self.start("-m", "vision_rc.apps.cli", "service", "sim", "--alone", *args)
+    def sim(self, *args: str, secret: bool = True) -> subprocess.Popen[bytes]:
+        return self.start("-m", "vision_rc.apps.cli", "service", "sim", "--alone", *args,
+                          secret=secret)
 
     def reference(self, *args: str) -> subprocess.Popen[bytes]:
         return self.start("-m", "vision_rc.apps.cli", "adapter", "serve", *args)
@@ -53,10 +60,13 @@ class Cell:
     def broken(self, fault: str, *args: str) -> subprocess.Popen[bytes]:
         return self.start(str(HERE / "broken_adapters.py"), fault, *args)
 
-    def check(self, *args: str) -> dict[str, Any]:
-        """The check's JSON, with ``rows`` by check name and the exit code."""
+    def check(self, *args: str, secret: Path | None | bool = True) -> dict[str, Any]:
+        """The check's JSON, with ``rows`` by check name and the exit code; signed with
+        the cell's secret (``secret``: another file; False: unsigned)."""
+        path = self.secret_file if secret is True else secret or None
+        auth = ["--secret-file", str(path)] if path is not None else []
         proc = _popen(["-m", "vision_rc.apps.cli", "adapter", "check", "--entry", self.entry,
-                       "--json", *args])
+                       "--json", *auth, *args])
         out, _ = proc.communicate(timeout=CHECK_TIMEOUT_S)
         lines = out.decode().strip().splitlines()
         assert lines, "adapter check printed nothing"
@@ -77,7 +87,7 @@ class Cell:
 
 
 @pytest.fixture
-def cell():
-    c = Cell()
+def cell(tmp_path):
+    c = Cell(tmp_path)
     yield c
     c.stop()

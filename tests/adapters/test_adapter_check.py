@@ -6,6 +6,7 @@ from __future__ import annotations
 import pytest
 
 from vision_rc.apps.adapter import Check
+from vision_rc.wire.auth import RunSecret
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
@@ -18,7 +19,7 @@ def test_our_sim_passes_the_check(cell):
     cell.sim()
     result = cell.check()
     assert result["passed"] and result["exit"] == 0, result["checks"]
-    assert result["contract"] == 1 and result["mode"] == "lockstep"
+    assert result["contract"] == 2 and result["mode"] == "lockstep"
     assert set(result["rows"]) == set(Check)
 
 
@@ -65,3 +66,29 @@ def test_a_robot_that_keeps_moving_on_an_underrun_fails_the_hold_line(cell):
     hold = result["rows"][Check.UNDERRUN]
     assert hold["verdict"] == "fail" and "from the last setpoint" in hold["measured"]
     assert failed(result) == {Check.UNDERRUN}
+
+
+def test_an_adapter_that_executes_a_forged_chunk_fails_the_forged_line(cell):
+    cell.broken("trusts-anyone")
+    result = cell.check()
+    assert result["exit"] == 1
+    forged = result["rows"][Check.FORGED]
+    assert forged["verdict"] == "fail" and "taken: buffer_end grew" in forged["measured"]
+    assert failed(result) == {Check.FORGED}
+
+
+def test_a_check_without_the_adapters_secret_is_refused_as_auth_on_the_first_chunk(
+        cell, tmp_path):
+    cell.reference()
+    other = RunSecret.new().write(tmp_path / "other-secret")
+    result = cell.check(secret=other)
+    assert result["exit"] == 1
+    hold = result["rows"][Check.HOLD]
+    assert hold["verdict"] == "fail" and "other_run +1" in hold["measured"]
+
+
+def test_an_insecure_adapter_is_checked_unsigned_and_the_forged_line_skipped(cell):
+    cell.sim(secret=False)
+    result = cell.check(secret=False)
+    assert result["passed"], result["checks"]
+    assert result["rows"][Check.FORGED]["verdict"] == "skip"

@@ -107,3 +107,30 @@ def test_lockstep_runs_exactly_as_far_as_the_buffer_and_says_where_it_ends(robot
     while (payload := states.try_recv()) is not None:
         stamps.append(msg.JointStates.decode(payload).stamp_ns)
     assert stamps == [k * 10 * TS_NS for k in range(1, 26)]  # 100 Hz of its own clock
+
+
+# ---------------------------------------------------------------- authentication (v2)
+
+def signed(signer, start: int, rows) -> bytes:
+    return signer.sign(msg.SetpointChunk(start, TS_NS, np.asarray(rows, dtype=float)))
+
+
+def test_given_the_run_secret_only_the_runs_chunks_are_buffered_each_once(robot):
+    from vision_rc.wire.auth import ChunkSigner, ChunkVerifier, RunSecret
+
+    secret = RunSecret.new()
+    robot.verifier = ChunkVerifier(secret)
+    genuine = ChunkSigner(secret)
+    first = signed(genuine, 0, hold(robot, 10))
+    assert robot.accept(first) is None and robot.buffer_end == 10
+    forged = ChunkSigner(RunSecret(secret.run_id, RunSecret.new().key))
+    forged.seq = genuine.seq
+    refusals = [robot.accept(signed(forged, 10, hold(robot, 10))),
+                robot.accept(first),
+                robot.accept(signed(ChunkSigner(RunSecret.new()), 10, hold(robot, 10))),
+                robot.accept(chunk(10, hold(robot, 10)))]
+    assert refusals == [Refusal.AUTH, Refusal.REPLAYED, Refusal.OTHER_RUN, Refusal.UNSIGNED]
+    assert robot.buffer_end == 10  # nothing of them buffered
+    assert dict(robot.refused) == {"auth": 1, "replayed": 1, "other_run": 1, "unsigned": 1}
+    assert robot.accept(signed(genuine, 10, hold(robot, 10))) is None
+    assert robot.buffer_end == 20

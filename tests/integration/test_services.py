@@ -25,7 +25,7 @@ def _wait_alive(transport, service, proc, timeout=120.0):
 def test_service_exits_0_on_sigint(processes):
     port = 17805
     with ZenohTransport(TransportConfig(entry=f"tcp/127.0.0.1:{port}")) as transport:
-        proc = vision_rc("service", "sim", "--entry", f"tcp/127.0.0.1:{port}")
+        proc = vision_rc("service", "sim", "--entry", f"tcp/127.0.0.1:{port}", "--insecure")
         processes.append(proc)
         _wait_alive(transport, "sim", proc)
         proc.send_signal(signal.SIGINT)

@@ -5,6 +5,15 @@ fast, ``--rate 0`` as fast as possible), on ``vrc/<cell>/<name>`` where ``/<name
 the MCAP topic, byte for byte as recorded. ``play`` joins a running cell through its
 entry endpoint; ``--wait-for tracker`` holds the first message until that service's
 liveliness token is seen, so a consumer started alongside misses nothing.
+
+A log must not move a robot by mistake, so ``play`` is safe by default:
+
+- the command keys (:data:`COMMAND_TOPICS`: ``robot/setpoints``) are left out unless
+  ``--commands`` is given (and a robot that checks the run secret refuses a recorded
+  chunk anyway: it was signed for another run, docs/robot-adapter.md "Authentication");
+- it publishes nothing into a cell whose rc is alive (the liveliness token
+  ``@alive/rc``, looked for during :data:`LIVE_CHECK_S`) unless ``--into-live-cell``
+  is given: recorded frames or errors in a running cell would be learned from.
 """
 
 from __future__ import annotations
@@ -16,22 +25,29 @@ import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 from vision_rc.apps.logtools import CHUNK_ERRORS, damage_error
 from vision_rc.errors import ConfigError, DecodeError
 from vision_rc.wire import messages as msg
 from vision_rc.wire.transport import DEFAULT_ENTRY, TransportConfig, ZenohTransport
 
-__all__ = ["main", "play"]
+__all__ = ["COMMAND_TOPICS", "LIVE_CHECK_S", "live_rc", "main", "play"]
+
+#: the channels whose messages move the robot: never played without ``--commands``
+COMMAND_TOPICS: Final = frozenset({msg.ROBOT_SETPOINTS})
+#: how long ``play`` looks for the rc's liveliness token before it publishes (s)
+LIVE_CHECK_S: Final = 2.0
 
 
 def play(path: Path, transport: Any, *, rate: float = 1.0, topics: Sequence[str] | None = None,
-         stop: threading.Event | None = None) -> int:
-    """Publish the log's messages; returns how many went out."""
+         stop: threading.Event | None = None, commands: bool = False) -> int:
+    """Publish the log's messages (those of :data:`COMMAND_TOPICS` only with
+    ``commands``); returns how many went out."""
     from mcap.reader import make_reader
 
     wanted = None if not topics else {t.lstrip("/") for t in topics}
+    left_out = set() if commands else set(COMMAND_TOPICS)
     stop = stop or threading.Event()
     publishers: dict[str, Any] = {}
     sent = 0
@@ -43,7 +59,8 @@ def play(path: Path, transport: Any, *, rate: float = 1.0, topics: Sequence[str]
             if stop.is_set():
                 break
             name = channel.topic.lstrip("/")
-            if name not in msg.TOPICS or (wanted is not None and name not in wanted):
+            if (name not in msg.TOPICS or name in left_out
+                    or (wanted is not None and name not in wanted)):
                 continue
             if first_log is None:
                 first_log = message.log_time
@@ -59,6 +76,11 @@ def play(path: Path, transport: Any, *, rate: float = 1.0, topics: Sequence[str]
     return sent
 
 
+def live_rc(transport: Any, stop: threading.Event, timeout: float = LIVE_CHECK_S) -> bool:
+    """Whether the cell's rc is alive: its token seen within ``timeout``."""
+    return not transport.watch_alive().wait_for({"rc"}, timeout, stop)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="vision-rc play", description=__doc__.splitlines()[0])
     parser.add_argument("mcap", type=Path)
@@ -72,6 +94,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="services whose liveliness token must be seen first")
     parser.add_argument("--timeout", type=float, default=60.0,
                         help="how long to wait for --wait-for services (s)")
+    parser.add_argument("--commands", action="store_true",
+                        help=f"also publish the command keys ({', '.join(sorted(COMMAND_TOPICS))}"
+                             "), which move the robot; left out by default")
+    parser.add_argument("--into-live-cell", action="store_true",
+                        help="publish even though the cell's rc is alive (a running cell "
+                             "would learn from, or move on, what the log says); refused by "
+                             "default")
     args = parser.parse_args(list(argv) if argv is not None else None)
     if args.rate < 0:
         print("vision-rc play: --rate must be >= 0", file=sys.stderr)
@@ -81,6 +110,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         if unknown:
             print(f"vision-rc play: unknown topics {unknown}; known: {', '.join(msg.TOPICS)}",
                   file=sys.stderr)
+            return 2
+        commanded = sorted(t.lstrip("/") for t in args.topics
+                           if t.lstrip("/") in COMMAND_TOPICS)
+        if commanded and not args.commands:
+            print(f"vision-rc play: {', '.join(commanded)} moves the robot: not published "
+                  "without --commands", file=sys.stderr)
             return 2
     if not args.mcap.is_file():
         print(f"vision-rc play: {args.mcap} does not exist", file=sys.stderr)
@@ -92,6 +127,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         config = TransportConfig(cell=args.cell, entry=args.entry,
                                  zenoh_config=args.zenoh_config)
         with ZenohTransport(config) as transport:
+            if not args.into_live_cell and live_rc(transport, stop):
+                print(f"vision-rc play: the rc of cell {args.cell!r} at {args.entry} is alive "
+                      "(@alive/rc): a running cell would take the log's messages as its own. "
+                      "Stop the cell, pick another --cell or --entry, or give "
+                      "--into-live-cell", file=sys.stderr)
+                return 2
             if args.wait_for:
                 missing = transport.watch_alive().wait_for(args.wait_for, args.timeout, stop)
                 if missing and not stop.is_set():
@@ -99,7 +140,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                           f"{args.timeout:.0f} s", file=sys.stderr)
                     return 1
             try:
-                sent = play(args.mcap, transport, rate=args.rate, topics=args.topics, stop=stop)
+                sent = play(args.mcap, transport, rate=args.rate, topics=args.topics, stop=stop,
+                            commands=args.commands)
             except CHUNK_ERRORS as exc:
                 raise damage_error(args.mcap, exc) from None
     except (ConfigError, DecodeError) as exc:
@@ -108,7 +150,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-    print(f"published {sent} messages from {args.mcap}")
+    print(f"published {sent} messages from {args.mcap}" + (
+        "" if args.commands else
+        f" (command keys left out: {', '.join(sorted(COMMAND_TOPICS))}; --commands)"))
     return 0
 
 
