@@ -1,5 +1,7 @@
 """The noise of the simulated RGB-D camera (:class:`CameraNoise`): what a structured-light
-sensor of the Xtion class adds to a clean render."""
+sensor of the Xtion class adds to a clean render, and the generator each frame draws it
+from (:func:`frame_rng`: seeded by the run's camera stream and the frame's sample, so a
+frame's noise does not depend on how many other frames were rendered before it)."""
 
 from __future__ import annotations
 
@@ -14,7 +16,7 @@ from scipy.special import ndtri
 
 from vision_rc.errors import ConfigError
 
-__all__ = ["CameraNoise"]
+__all__ = ["CameraNoise", "frame_rng"]
 
 
 @dataclass(frozen=True)
@@ -103,6 +105,25 @@ class CameraNoise:
         returned &= (z >= self.min_range_m) & (z <= self.max_range_m)
         z *= returned
         return np.ascontiguousarray(out_rgb, dtype=np.uint8), z
+
+
+def frame_rng(stream: np.random.Generator, *key: int) -> np.random.Generator:
+    """The generator of one frame's noise: a child of ``stream``'s seed keyed by ``key``.
+
+    ``key`` names the frame (the cell uses its sample and the count of frames rendered
+    at that sample before it), so the same seed and key give the same noise whatever
+    else was rendered: a lower free-running rate leaves the via-point frames as they
+    were. ``stream`` is only read (its seed sequence), never advanced.
+    """
+    seed = stream.bit_generator.seed_seq
+    if not isinstance(seed, np.random.SeedSequence):
+        raise ConfigError("frame_rng needs a generator made from a seed (numpy's "
+                          f"SeedSequence), got one seeded by {type(seed).__name__}")
+    if any(k < 0 for k in key):
+        raise ConfigError(f"frame_rng keys are whole numbers >= 0, got {key}")
+    child = np.random.SeedSequence(seed.entropy, spawn_key=(*seed.spawn_key, *key),
+                                   pool_size=seed.pool_size)
+    return np.random.Generator(type(stream.bit_generator)(child))
 
 
 @lru_cache(maxsize=8)

@@ -465,6 +465,7 @@ class Cell:
                                     aruco_dictionary(dictionary), marker_id, side)
         self._camera = RGBDCamera(self._client, intrinsics, self.truth_config.base_T_camera,
                                   noise, self._camera_rng)
+        self._frame_key = (-1, 0)  # (sample, frames rendered at it): each frame's noise seed
 
     @property
     def camera_intrinsics(self) -> Any:
@@ -491,8 +492,14 @@ class Cell:
             behind[:3, 3] -= 5.0 * behind[:3, 2]
             self._marker.set_world_pose(behind)
             self.hidden_frames += 1
-        frame: RGBDFrame = self._camera.render(stamp_ns=self.stamp_ns, cycle=cycle,
-                                               via_index=via_index)
+        # the frame's noise from (run seed, sample): the same whatever else is rendered
+        from vision_rc.sim.camera_noise import frame_rng
+
+        sample, count = self._frame_key
+        self._frame_key = (self.sample, count + 1 if sample == self.sample else 0)
+        frame: RGBDFrame = self._camera.render(
+            stamp_ns=self.stamp_ns, cycle=cycle, via_index=via_index,
+            rng=frame_rng(self._camera_rng, *self._frame_key))
         return frame
 
     # ----------------------------------------------------------------- teardown

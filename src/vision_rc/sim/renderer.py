@@ -385,9 +385,12 @@ class RGBDCamera:
         return rgb, z
 
     def render(self, stamp_ns: int = 0, cycle: int | None = None,
-               via_index: int | None = None) -> RGBDFrame:
-        """Render one noisy frame (noise from this camera's generator)."""
+               via_index: int | None = None, *,
+               rng: np.random.Generator | None = None) -> RGBDFrame:
+        """Render one noisy frame; its noise is drawn from ``rng`` (the frame's own
+        generator, :func:`~vision_rc.sim.camera_noise.frame_rng`), else from this
+        camera's shared generator."""
         rgb, depth = self.render_clean()
-        rgb, depth = self.noise.apply(rgb, depth, self.rng)
+        rgb, depth = self.noise.apply(rgb, depth, self.rng if rng is None else rng)
         return RGBDFrame(rgb, depth, self.intrinsics, self.world_T_camera.copy(),
                          stamp_ns, cycle, via_index)
