@@ -10,11 +10,10 @@ import json
 import os
 import signal
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
-from procs import DATA, ROOT, vision_rc
+from procs import DATA, ROOT, Output, Progress, run_watched, vision_rc, wait_exit
 
 from vision_rc.apps.report import read_run
 from vision_rc.config.launch import load_launch_file
@@ -27,10 +26,8 @@ SHORT = ["--n", "12", "--T", "0.1", "--camera-rate", "0", "--seed", "3"]
 
 def _launch(tmp_path, port, *extra, name="run"):
     out = tmp_path / name
-    proc = subprocess.run(
-        [sys.executable, "-m", "vision_rc.apps.cli", "launch", str(ROOT / "services" / "cell.toml"),
-         *SHORT, "--entry", f"tcp/127.0.0.1:{port}", "--out", str(out), *extra],
-        cwd=ROOT, capture_output=True, text=True, timeout=400)
+    proc = run_watched(["launch", str(ROOT / "services" / "cell.toml"), *SHORT, "--entry",
+                        f"tcp/127.0.0.1:{port}", "--out", str(out), *extra], out)
     return proc, out
 
 
@@ -72,6 +69,10 @@ def test_cell_learns_over_two_cycles_and_logs_every_topic(tmp_path):
     assert [r.data_section_crc != 0 for r in records if isinstance(r, DataEnd)] == [True]
     chunks = [r for r in records if isinstance(r, Chunk)]
     assert chunks and all(c.uncompressed_crc != 0 and c.compression == "zstd" for c in chunks)
+    # one schema record per schema, however many channels carry it (the summary's)
+    schemas = [(s.name, s.encoding, s.data) for s in summary_.schemas.values()]
+    assert len(schemas) == len(set(schemas)) == len({t.schema_name for t in m.TOPICS.values()})
+    assert len(summary_.channels) == len(m.TOPICS)
     assert (out / "report.png").stat().st_size > 10_000
     for name in ("sim", "tracker", "rc", "recorder"):
         log = (out / "logs" / f"{name}.log").read_text()
@@ -97,7 +98,9 @@ def test_sigint_stops_the_set_in_order_and_exits_0(tmp_path, processes):
         if line.split()[:1] == ["0"]:
             break
     proc.send_signal(signal.SIGINT)
-    rest, _ = proc.communicate(timeout=120)
+    output = Output(proc.stdout)
+    wait_exit(proc, Progress(out, extra=output.count), what=output.text)
+    rest = output.join()
     assert proc.returncode == 0, "".join(lines) + rest
     assert "stopped (SIGINT)" in rest
     summary = json.loads((out / "summary.json").read_text())
@@ -116,10 +119,8 @@ def test_a_dead_required_service_stops_the_rest_and_is_named(tmp_path):
     launch_file = load_launch_file(DATA / "record.toml", {"service": [
         {"name": "recorder"}, {"name": "sim"}, {"name": "tracker", "args": ["--no-such-option"]},
         {"name": "rc"}]}).write(tmp_path / "broken.toml")
-    proc = subprocess.run(
-        [sys.executable, "-m", "vision_rc.apps.cli", "launch", str(launch_file), "--entry",
-         "tcp/127.0.0.1:17804", "--out", str(tmp_path / "run"), "--quiet"],
-        cwd=ROOT, capture_output=True, text=True, timeout=300)
+    proc = run_watched(["launch", str(launch_file), "--entry", "tcp/127.0.0.1:17804", "--out",
+                        str(tmp_path / "run"), "--quiet"], tmp_path / "run")
     assert proc.returncode == 1
     assert "required service 'tracker' exited with code 2" in proc.stderr
     assert "--no-such-option" in proc.stderr  # its last log lines
@@ -148,9 +149,13 @@ def _children(pid):
 
 
 @pytest.mark.faults
-def test_tracker_killed_mid_run_is_restarted_and_learning_resumes(tmp_path, processes):
+def test_tracker_killed_mid_run_is_restarted_by_default_and_learning_resumes(tmp_path,
+                                                                             processes):
+    """No ``restartable`` in the launch file: the tracker is restarted all the same; the
+    via-points it missed are missing (in rc/status and the summary), never learned from,
+    and the run converges as an undisturbed one does (true RMS <= 1 mm, issue 5)."""
     launch_file = load_launch_file(DATA / "record.toml", {"service": [
-        {"name": "recorder"}, {"name": "sim"}, {"name": "tracker", "restartable": True},
+        {"name": "recorder"}, {"name": "sim"}, {"name": "tracker"},
         {"name": "rc"}]}).write(tmp_path / "restart.toml")
     out = tmp_path / "run"
     proc = vision_rc("launch", str(launch_file), "--cycles", "8", "--entry",
@@ -165,8 +170,9 @@ def test_tracker_killed_mid_run_is_restarted_and_learning_resumes(tmp_path, proc
                 if b"service\0tracker" in Path(f"/proc/{pid}/cmdline").read_bytes()]
     assert len(trackers) == 1
     os.kill(trackers[0], signal.SIGKILL)
-    rest, _ = proc.communicate(timeout=300)
-    text = "".join(lines) + rest
+    output = Output(proc.stdout)
+    wait_exit(proc, Progress(out, extra=output.count), what=output.text)
+    text = "".join(lines) + output.join()
     assert proc.returncode == 0, text
     assert "tracker exited with -9; restarting it (1/3)" in text
     rc_log = (out / "logs" / "rc.log").read_text()
@@ -177,4 +183,18 @@ def test_tracker_killed_mid_run_is_restarted_and_learning_resumes(tmp_path, proc
     assert len(cycles) == 8
     assert sum(c["missing"] for c in cycles) > 0  # frames nobody measured are left out
     assert cycles[-1]["missing"] == 0
-    assert cycles[-1]["true"]["knot_pos_rms"] < cycles[0]["true"]["knot_pos_rms"] / 3
+    assert cycles[-1]["true"]["knot_pos_rms"] <= 1e-3, [c["true"] for c in cycles]
+    # the rc counted them missing too, and learned from none of them
+    from mcap.reader import make_reader
+
+    statuses = []
+    with open(out / "run.mcap", "rb") as f:
+        for _s, channel, message in make_reader(f).iter_messages():
+            if channel.topic.lstrip("/") == m.RC_STATUS:
+                statuses.append(m.decode(m.RC_STATUS, message.data))
+    assert max(s.missing for s in statuses) > 0
+    used = {tuple(k) for s in statuses for k in json.loads(s.message).get("used", [])}
+    measured = read_run(out / "run.mcap").scorer.measured
+    missing = {(c["cycle"], v) for c in cycles for v in range(12)
+               if v not in measured.get(c["cycle"], {})}
+    assert missing and not missing & used
