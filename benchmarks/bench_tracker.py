@@ -112,7 +112,7 @@ def refinement_table(scene: FloatingMarkerScene, intr: CameraIntrinsics, spec: M
 def accuracy_table(scene: FloatingMarkerScene, spec: MarkerSpec, n: int,
                    rng: np.random.Generator, keep: list) -> None:
     fused_tracker = Tracker(TrackerConfig(marker=spec))
-    # the fusion before the edge fit's covariance (2026-12-17): every corner at a fixed
+    # the baseline fusion without the edge fit's covariance: every corner at a fixed
     # 0.1 px, depth pixels within 1.1x the square; the same frames, for comparison
     fixed_tracker = Tracker(TrackerConfig(marker=spec, edge_covariance=False, depth_shrink=1.1))
     rgb_tracker = Tracker(TrackerConfig(marker=spec, use_depth=False))
@@ -121,8 +121,8 @@ def accuracy_table(scene: FloatingMarkerScene, spec: MarkerSpec, n: int,
     print("Camera frame. *PnP*: IPPE-square on the refined corners (flip chosen with depth). "
           "*Plane*: the depth image alone (normal angle; distance of the true marker centre "
           "from the fitted plane). *Fused*: the tracker's output. *Fixed 0.1 px*: the "
-          "fusion with every corner at 0.1 px and depth within 1.1x the square, as before "
-          "2026-12-17 (same frames). *RGB-only*: the tracker with depth off (it refuses "
+          "fusion with every corner at 0.1 px and depth within 1.1x the square (the "
+          "baseline, same frames). *RGB-only*: the tracker with depth off (it refuses "
           "what it cannot disambiguate).\n")
     print("| z (m) | tilt (deg) | PnP pos RMS (mm) | PnP range RMS (mm) | PnP rot RMS (deg) | "
           "plane normal RMS (deg) | plane dist RMS (mm) | **fused pos RMS (mm)** | "
@@ -459,7 +459,8 @@ def real_data_table() -> None:
         print(f"\n(real photographs not found at {REAL}: section skipped)")
         return
     gold = json.loads((REAL / "gold_corners.json").read_text())
-    print("\n### Real photographs (OpenCV tutorial images, ../shared/testdata/aruco-real)\n")
+    print("\n### Real photographs (OpenCV tutorial images, shared/testdata/aruco-real next "
+          "to the checkout)\n")
     print("| image | refinement | markers (expected) | max corner diff to gold (px) | "
           "mean diff (px) | RMS diff (px) |")
     print("|---|---|---|---|---|---|")
