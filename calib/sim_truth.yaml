@@ -9,6 +9,17 @@
 #   PID on the motor-side position, bandwidth_hz closed-loop bandwidth, no gravity
 #   compensation, integral_time_s 0 = PD; reflected motor inertia; elastic transmission
 #   at transmission_hz that the motor-side encoders do not see; URDF torque limits.
+# repeatability: what makes the robot not perfectly repeatable (ISO 9283 pose
+#   repeatability; vision_rc.sim.truth.RepeatabilityConfig), drawn from the run's seed:
+#   motor-side Coulomb friction of friction_ratio x the joint's torque limit, its level
+#   random-walking by friction_variation (relative std, correlation time friction_time_s);
+#   a backlash dead band of backlash_rad (total, rad) in each transmission, the gear
+#   backlash_stiffness_ratio as stiff inside it; the longest link growing by
+#   thermal_drift_m (m) with a first-order warm-up of time constant thermal_time_s.
+#   These sizes give a measured RP of about 0.03 mm (benchmarks/bench_repeatability.py),
+#   the ISO 9283 pose repeatability a 6 kg payload industrial arm's data sheet gives
+#   (KUKA KR 6 R900 sixx, KR AGILUS: +-0.03 mm; the paper's Comau Smart5 Six: 0.05 mm).
+#   repeatability: null turns it off (the robot repeats each cycle exactly).
 base_T_camera:
   parent: base
   child: camera
@@ -57,3 +68,11 @@ drive:
   transmission_damping_ratio: 0.05
   torque_limit_scale: 1.0
 gravity: 9.81
+repeatability:
+  friction_ratio: 0.0035
+  friction_variation: 0.15
+  friction_time_s: 5.0
+  backlash_rad: 2.0e-05
+  backlash_stiffness_ratio: 0.3
+  thermal_drift_m: 5.0e-05
+  thermal_time_s: 600.0

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -10,6 +12,7 @@ from vision_rc.config.cell import CellConfig
 from vision_rc.errors import FaultError
 from vision_rc.kinematics import RobotModel
 from vision_rc.sim import Cell, SetpointError
+from vision_rc.sim.truth import load_sim_truth
 from vision_rc.transforms import invert, pose_error
 
 
@@ -188,7 +191,9 @@ def test_move_chunk_is_a_smooth_lead_in_within_the_limits(cell: Cell) -> None:
 def test_pybullet_datas_xarm6_with_package_meshes_runs(make_config) -> None:
     config = make_config(urdf="pybullet_data:xarm/xarm6_robot.urdf", flange="link6",
                          home="[0.0, -0.3, -0.6, 0.0, 0.9, 0.0]")
-    with Cell(config, np.random.default_rng(0)) as cell:
+    # a perfectly repeatable robot: varying friction would let a held joint creep
+    truth = dataclasses.replace(load_sim_truth(config.sim_truth), repeatability=None)
+    with Cell(config, np.random.default_rng(0), truth=truth) as cell:
         target = cell.home + np.array([0.3, -0.2, 0.2, 0.4, -0.3, 0.5])
         chunk = cell.move_chunk(target)
         cell.push_setpoints(0, np.vstack([chunk, np.tile(target, (800, 1))]))

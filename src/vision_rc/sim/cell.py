@@ -2,7 +2,12 @@
 
 One PyBullet DIRECT client holds the true robot (joint placement errors, payload), driven
 through :mod:`vision_rc.sim.drive` (motor inertia, elastic transmission, the robot's own
-PID without gravity compensation, torque limits) at ``Ts``. PyBullet is used here and
+PID without gravity compensation, torque limits) at ``Ts``. Unless the truth file turns
+it off (``repeatability: null``), the robot is not perfectly repeatable
+(:class:`~vision_rc.sim.truth.RepeatabilityConfig`): varying Coulomb friction and backlash
+in the drives, and the longest link growing with a first-order thermal drift (the flange
+and the marker beyond it move along the link by ``thermal_drift_m (1 - exp(-t / tau))``,
+``t = sample * Ts``), drawn from the run's generator. PyBullet is used here and
 nowhere else in the cell; the world frame is the true robot base.
 
 The interface is the one of a real controller's external-control option:
@@ -31,6 +36,7 @@ The state "at sample k" is the state at time ``k * Ts``, before the setpoint of 
 
 from __future__ import annotations
 
+import itertools
 import shutil
 import tempfile
 import time
@@ -48,7 +54,7 @@ from vision_rc.config.cell import CellConfig
 from vision_rc.errors import ConfigError, FaultError, ShapeError
 from vision_rc.kinematics import RobotModel
 from vision_rc.sim.cell_types import CameraFaults, CellTrace, CellTruth, SetpointError
-from vision_rc.sim.drive import JointDrives, drive_gains
+from vision_rc.sim.drive import JointDrives, drive_effects, drive_gains
 from vision_rc.sim.robot import write_true_urdf
 from vision_rc.sim.truth import SimTruth, load_sim_truth
 from vision_rc.transforms import invert, transform_from_pos_quat
@@ -86,6 +92,8 @@ class Cell:
         self.truth_config = truth if truth is not None else load_sim_truth(config.sim_truth)
         # a third child for the fault draws: the first two streams stay as they were
         self._encoder_rng, self._camera_rng, self._fault_rng = rng.spawn(3)
+        # a fourth for the robot's own non-repeatable effects (the others stay as they were)
+        (self._robot_rng,) = rng.spawn(1)
         self.camera_faults = camera_faults if camera_faults is not None else CameraFaults()
         self.hidden_frames = 0
         self._bumped = False
@@ -163,9 +171,39 @@ class Cell:
         self._flange_inertial_T_link = invert(transform_from_pos_quat(state[2], state[3]))
         M = self._mass_matrix(self.home)
         gains = drive_gains(self.truth_config.drive, M, self.limits.effort)
-        self.drives = JointDrives(gains, self.Ts)
+        rep = self.truth_config.repeatability
+        effects = None if rep is None else drive_effects(rep, gains.torque_limit)
+        self.drives = JointDrives(gains, self.Ts, effects, self._robot_rng)
+        self._thermal = self._thermal_link() if rep is not None and rep.thermal_drift_m > 0 \
+            else None
         where = f"{self.truth_config.path or 'sim truth'} drive"
         self.transmission_omega_ts = self.drives.check_stability(M, where)
+
+    def _thermal_link(self) -> tuple[int, int]:
+        """``(parent, child)`` link indices of the longest link between two joints (the
+        one whose thermal growth moves the flange most), at home."""
+        cid, body = self._client, self._body
+        for j, qj in zip(self._joints, self.home, strict=True):
+            pb.resetJointState(body, j, float(qj), 0.0, physicsClientId=cid)
+        frames = [np.array(pb.getLinkState(body, j, computeForwardKinematics=True,
+                                           physicsClientId=cid)[4]) for j in self._joints]
+        lengths = [float(np.linalg.norm(b - a)) for a, b in itertools.pairwise(frames)]
+        k = int(np.argmax(lengths))
+        return self._joints[k], self._joints[k + 1]
+
+    def thermal_shift(self) -> FloatArray:
+        """How far (m, base frame) the thermal growth of the longest link has moved the
+        flange at the current sample (zeros without thermal drift)."""
+        rep = self.truth_config.repeatability
+        if self._thermal is None or rep is None:
+            return np.zeros(3)
+        growth = rep.thermal_drift_m * -np.expm1(-self.sample * self.Ts / rep.thermal_time_s)
+        a, b = (np.array(pb.getLinkState(self._body, link, computeForwardKinematics=True,
+                                         physicsClientId=self._client)[4])
+                for link in self._thermal)
+        axis = b - a
+        shift: FloatArray = growth * axis / np.linalg.norm(axis)
+        return shift
 
     def _mass_matrix(self, q: FloatArray) -> FloatArray:
         return np.array(pb.calculateMassMatrix(self._body, [float(x) for x in q],
@@ -185,10 +223,14 @@ class Cell:
         self._check_positions(r[None, :], self.sample if sample is None else sample)
         g = self.drives.gains
         q = r.copy()
+        backlash = self.drives.effects is not None and self.drives.effects.backlash_half > 0
         for _ in range(50):  # q = r - g(q) (1/Kp + 1/K): a contraction for a stiff drive
             grav = self._gravity_torque(q)
             soft = 0.0 if np.any(g.ki > 0) else 1.0 / g.kp
-            q_new = r - grav * (soft + 1.0 / g.stiffness)
+            if backlash:  # the gear is softer inside its dead band
+                q_new = r - grav * soft - self.drives.deflection(grav)
+            else:
+                q_new = r - grav * (soft + 1.0 / g.stiffness)
             if np.max(np.abs(q_new - q)) < 1e-13:
                 q = q_new
                 break
@@ -419,10 +461,15 @@ class Cell:
         return self.drives.motor_torque.copy()
 
     def base_T_flange(self) -> FloatArray:
-        """True flange pose in the (true) base frame, full float64 precision."""
+        """True flange pose in the (true) base frame, full float64 precision (with the
+        thermal growth of the longest link)."""
         state = pb.getLinkState(self._body, self._flange_index, computeForwardKinematics=True,
                                 physicsClientId=self._client)
-        return transform_from_pos_quat(state[0], state[1]) @ self._flange_inertial_T_link
+        pose: FloatArray = (transform_from_pos_quat(state[0], state[1])
+                            @ self._flange_inertial_T_link)
+        if self._thermal is not None:
+            pose[:3, 3] += self.thermal_shift()
+        return pose
 
     def truth(self) -> CellTruth:
         """The true flange and marker poses in the task frame at the current sample."""
@@ -476,7 +523,12 @@ class Cell:
     def render(self, cycle: int | None = None, via_index: int | None = None) -> RGBDFrame:
         """Render an RGB-D frame of the current sample (marker synced to the flange)."""
         self._ensure_camera()
-        self._marker.sync()
+        if self._thermal is None:
+            self._marker.sync()
+        else:  # the marker rides on the grown link
+            world_T_marker = self._marker.world_T_link() @ self._marker.link_T_marker
+            world_T_marker[:3, 3] += self.thermal_shift()
+            self._marker.set_world_pose(world_T_marker)
         faults = self.camera_faults
         if (faults.bump_at_sample is not None and not self._bumped
                 and self.sample >= faults.bump_at_sample):

@@ -1,7 +1,8 @@
 """The simulator's truth (``calib/sim_truth.yaml``): what the sim knows and nobody else.
 
 The true ``base_T_camera`` and ``flange_T_marker``, the joint placement errors, the
-payload and the drive. Only :mod:`vision_rc.sim` and scoring code read it, never the
+payload, the drive and what makes the robot not perfectly repeatable
+(:class:`RepeatabilityConfig`). Only :mod:`vision_rc.sim` and scoring code read it, never the
 tracker or the rc.
 """
 
@@ -23,6 +24,7 @@ __all__ = [
     "DriveConfig",
     "JointPlacementConfig",
     "PayloadConfig",
+    "RepeatabilityConfig",
     "SimTruth",
     "load_sim_truth",
 ]
@@ -31,6 +33,10 @@ __all__ = [
 _MAX_PLACEMENT_M = 0.05
 _MAX_PLACEMENT_RAD = math.radians(10.0)
 _MAX_PAYLOAD_KG = 100.0
+#: the repeatability effects' sizes: beyond these they are unit slips or a broken robot
+_MAX_FRICTION_RATIO = 0.2  # Coulomb level, share of the torque limit
+_MAX_BACKLASH_RAD = math.radians(0.1)
+_MAX_THERMAL_M = 0.005
 
 
 # ------------------------------------------------------------------ the sim's truth
@@ -80,6 +86,67 @@ class DriveConfig:
 
 
 @dataclass(frozen=True)
+class RepeatabilityConfig:
+    """What makes the true robot not perfectly repeatable (ISO 9283 pose repeatability).
+
+    Per joint, on the motor side (:mod:`vision_rc.sim.drive`):
+
+    * Coulomb friction of level ``friction_ratio`` times the joint's torque limit, the
+      level scaled by ``1 + v(t)`` where ``v`` is a slow random walk (Ornstein-Uhlenbeck:
+      standard deviation ``friction_variation``, correlation time ``friction_time_s``),
+      one per joint -- lubricant temperature and load history;
+    * backlash: a dead band of total width ``backlash_rad`` in the transmission, in which
+      the gear is ``backlash_stiffness_ratio`` times as stiff (the lost-motion region of a
+      gear's torsional stiffness curve), then its full stiffness.
+
+    And one link: the longest one (the largest joint-origin offset of the URDF) grows by
+    ``thermal_drift_m (1 - exp(-t / thermal_time_s))`` from the start of the run (a
+    first-order warm-up); everything beyond it moves with it along the link.
+
+    The draws come from the run's seed (the cell's generator): the same seed, the same
+    numbers. The defaults give the simulated arm6 (6 kg class) an ISO 9283 pose
+    repeatability RP of about 0.03 mm (``benchmarks/bench_repeatability.py``), the figure
+    the manufacturer's data sheet of a 6 kg payload industrial arm of this size gives
+    (KUKA KR 6 R900 sixx, KR AGILUS: pose repeatability +-0.03 mm, ISO 9283); the
+    paper's Comau Smart5 Six (6 kg) is rated 0.05 mm (paper section IV-B). ``None`` in
+    the truth file (``repeatability: null``) turns every effect off: the robot then
+    repeats each cycle exactly (only the encoder quantisation differs).
+    """
+
+    friction_ratio: float = 0.0035
+    friction_variation: float = 0.15
+    friction_time_s: float = 5.0
+    backlash_rad: float = 2e-5
+    backlash_stiffness_ratio: float = 0.3
+    thermal_drift_m: float = 5e-5
+    thermal_time_s: float = 600.0
+
+
+def _check_repeatability(rep: RepeatabilityConfig, where: str) -> None:
+    """Sizes of the repeatability effects: within physical ranges, else a unit slip."""
+    w = f"{where} repeatability"
+    checks = (
+        ("friction_ratio", rep.friction_ratio, 0.0, _MAX_FRICTION_RATIO,
+         "a share of the joint's torque limit (2 % is 0.02)"),
+        ("friction_variation", rep.friction_variation, 0.0, 1.0,
+         "the relative standard deviation of the friction level (15 % is 0.15)"),
+        ("backlash_rad", rep.backlash_rad, 0.0, _MAX_BACKLASH_RAD,
+         "in rad (1 arcmin is 2.9e-4)"),
+        ("backlash_stiffness_ratio", rep.backlash_stiffness_ratio, 1e-3, 1.0,
+         "the gear's stiffness inside the dead band as a share of its full stiffness"),
+        ("thermal_drift_m", rep.thermal_drift_m, 0.0, _MAX_THERMAL_M,
+         "in metres (0.05 mm is 5e-5)"),
+    )
+    for name, value, lo, hi, hint in checks:
+        if not lo <= value <= hi:
+            raise ConfigError(f"{w}: {name} = {value:g} must be in {lo:g}..{hi:g}; {hint}")
+    for name, value in (("friction_time_s", rep.friction_time_s),
+                        ("thermal_time_s", rep.thermal_time_s)):
+        if not value > 0:
+            raise ConfigError(f"{w}: {name} = {value:g} must be > 0 s (a time constant)")
+
+
+@dataclass(frozen=True)
 class SimTruth:
     """What the simulated cell knows and the rest of the system does not."""
 
@@ -90,6 +157,8 @@ class SimTruth:
     payload: PayloadConfig | None = field(default_factory=PayloadConfig)
     drive: DriveConfig = field(default_factory=DriveConfig)
     gravity: float = 9.81
+    #: None: a perfectly repeatable robot
+    repeatability: RepeatabilityConfig | None = field(default_factory=RepeatabilityConfig)
 
 
 def _dataclass_from(cls: type, data: Any, where: str) -> Any:
@@ -136,7 +205,7 @@ def load_sim_truth(path: str | Path) -> SimTruth:
     if not isinstance(data, dict):
         raise ConfigError(f"{where}: expected a mapping")
     known = ("base_T_camera", "drive", "flange_T_marker", "gravity", "joint_placement",
-             "payload")
+             "payload", "repeatability")
     check_fields(data, known, where, f"the sim truth has {', '.join(known)}")
     for key in ("base_T_camera", "flange_T_marker"):
         if key not in data:
@@ -150,6 +219,11 @@ def load_sim_truth(path: str | Path) -> SimTruth:
     payload = (None if data.get("payload", {}) is None
                else _dataclass_from(PayloadConfig, data.get("payload"), f"{where} payload"))
     drive = _dataclass_from(DriveConfig, data.get("drive"), f"{where} drive")
+    repeatability = (None if "repeatability" in data and data["repeatability"] is None
+                     else _dataclass_from(RepeatabilityConfig, data.get("repeatability"),
+                                          f"{where} repeatability"))
+    if repeatability is not None:
+        _check_repeatability(repeatability, where)
     if payload is not None and (payload.mass_kg < 0 or len(payload.com_m) != 3
                                 or len(payload.inertia_kg_m2) != 3):
         raise ConfigError(f"{where} payload: need mass_kg >= 0, com_m [x, y, z] and "
@@ -183,6 +257,6 @@ def load_sim_truth(path: str | Path) -> SimTruth:
                           "(0..20, 9.81 on Earth; the sim points it along -z)")
     return SimTruth(path=p, base_T_camera=base_T_camera, flange_T_marker=flange_T_marker,
                     joint_placement=placement, payload=payload, drive=drive,
-                    gravity=float(gravity))
+                    gravity=float(gravity), repeatability=repeatability)
 
 
