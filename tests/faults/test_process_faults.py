@@ -4,20 +4,25 @@ Each scenario launches the short cell of ``tests/data/record.toml`` (12 via-poin
 T = 0.1 s, lockstep, frames at the via-points only) as real processes, injects a fault
 with a signal once the cell is learning, and checks what the issue asks:
 
-- tracker SIGSTOP then SIGCONT, and SIGKILL of a restartable tracker: the rc notices
-  within 1.5 s (liveliness, lease 1 s), freezes learning while the sim keeps moving on
-  the current control points, and resumes; launch reports the loss, the return and the
-  restart;
+- tracker SIGSTOP then SIGCONT, and SIGKILL of the tracker (restarted by default): the
+  rc notices within 1.5 s (liveliness, lease 1 s), freezes learning while the sim keeps
+  moving on the current control points, and resumes; launch reports the loss, the
+  return and the restart;
 - sim SIGSTOP, SIGCONT, then SIGKILL: launch and the rc report it, the rc stops
   streaming (never more than a cycle ahead of where the sim stopped: nothing runs away),
-  the cell resumes after SIGCONT, a dead sim stops the set;
-- recorder SIGKILL: launch names it and salvages the log; at most about a second of
-  messages is lost (measured against the wall-clock log times);
+  the cell resumes after SIGCONT, a dead sim stops the set and the summary of the
+  complete cycles is still written; the same for a killed rc;
+- recorder SIGKILL: restarted by default, it continues in ``run-1.mcap`` and ``report``
+  reads both segments; one that may not restart is named and its log salvaged; at most
+  about a second of messages is lost (measured against the wall-clock log times);
+- a service that keeps crashing (more than 3 times in 60 s) stops the set, saying so;
 - a truncated and a corrupt MCAP: :func:`vision_rc.apps.logtools.check_log` and ``vision-rc
   report`` say which file and what is wrong, ``vision-rc log recover`` keeps what is whole.
 
 Detection latencies are printed (``-s``) and recorded in benchmarks/RESULTS.md.
-Every scenario uses its own entry port (178xx), never 7447.
+Every scenario uses its own entry port (178xx), never 7447. The waits are on the cell's
+progress (a new line from launch, a service log or the MCAP growing; ``procs.Progress``),
+failing only after ``STALL_S`` without any: a loaded machine makes them slower, not red.
 """
 
 from __future__ import annotations
@@ -44,23 +49,33 @@ from vision_rc.apps.report import read_run
 from vision_rc.errors import DecodeError
 from vision_rc.wire import messages as m
 
-pytestmark = pytest.mark.faults
+#: the cell scenarios wait on progress (STALL_S); this only catches a test that hangs
+pytestmark = [pytest.mark.faults, pytest.mark.timeout(3600)]
 
 ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT / "tests" / "data"
+sys.path.insert(0, str(ROOT / "tests" / "integration"))
+from procs import STALL_S, Progress  # noqa: E402 -- the shared process-test helpers
+
 #: the issue's bound on noticing a lost service (lease 1 s plus the rc's 0.2 s poll)
 DETECT_S = 1.5
 #: the issue's bound on what a killed recorder may lose
 LOSS_S = 1.0
 
 
-def short_launch_file(directory: Path, *, restartable: Sequence[str] = ()) -> Path:
+def short_launch_file(directory: Path, *, restartable: Sequence[str] = (),
+                      fatal: Sequence[str] = ()) -> Path:
     """``tests/data/record.toml`` with the four services (absolute calib path, and a lead-in
-    long enough for any home the calib files may name)."""
+    long enough for any home the calib files may name); ``restartable`` / ``fatal`` set
+    ``restartable = true`` / ``false`` on those services (else the default)."""
     from vision_rc.config.launch import load_launch_file
 
-    services = [{"name": name, **({"restartable": True} if name in restartable else {})}
-                for name in ("recorder", "sim", "tracker", "rc")]
+    def spec(name: str) -> dict:
+        if name in restartable:
+            return {"name": name, "restartable": True}
+        return {"name": name, "restartable": False} if name in fatal else {"name": name}
+
+    services = [spec(name) for name in ("recorder", "sim", "tracker", "rc")]
     return load_launch_file(DATA / "record.toml", {"scenario.lead_in_s": 3.0,
                                                    "service": services}).write(
         directory / "cell.toml")
@@ -78,16 +93,18 @@ def log_times(path: Path, text: str) -> list[float]:
 
 def wait_for_log(path: Path, text: str, after: float, timeout: float) -> float:
     """Time of the first line of a service log with ``text`` logged at or after ``after``
-    (the log's stamps are whole milliseconds)."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
+    (the log's stamps are whole milliseconds), waiting while the run folder the log is in
+    shows progress; fails after ``timeout`` without any."""
+    progress = Progress(path.parent.parent)
+    while progress.stalled_for() < timeout:
         if path.is_file():
             times = [t for t in log_times(path, text) if t >= after - 1e-3]
             if times:
                 return times[0]
         time.sleep(0.05)
-    raise AssertionError(f"{path.name}: no line with {text!r} after {after:.3f} within "
-                         f"{timeout:.0f} s:\n{path.read_text(errors='replace')[-3000:]}")
+    raise AssertionError(f"{path.name}: no line with {text!r} after {after:.3f}, and no "
+                         f"progress for {timeout:.0f} s:\n"
+                         f"{path.read_text(errors='replace')[-3000:]}")
 
 
 class LaunchRun:
@@ -95,6 +112,7 @@ class LaunchRun:
 
     def __init__(self, args: Sequence[str], prefix: Sequence[str] = ()) -> None:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
+        self.out = Path(args[list(args).index("--out") + 1]) if "--out" in args else None
         self.proc = subprocess.Popen(
             [*prefix, sys.executable, "-m", "vision_rc.apps.cli", "launch", *args], cwd=ROOT,
             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -111,19 +129,27 @@ class LaunchRun:
                 self.lines.append((time.time(), line.rstrip("\n")))
                 self._cond.notify_all()
 
+    def progress(self) -> Progress:
+        """The cell's progress: launch's lines (the progress bar moves with every
+        via-point) and the files of its run folder."""
+        return Progress(*([self.out] if self.out else []), extra=lambda: len(self.lines))
+
     def wait(self, match: Callable[[str], bool], timeout: float, after: float = 0.0) -> float:
-        """Arrival time of the first line after ``after`` that ``match`` accepts."""
-        deadline = time.monotonic() + timeout
-        with self._cond:
-            while True:
+        """Arrival time of the first line after ``after`` that ``match`` accepts; fails
+        when the cell shows no progress for ``timeout`` (or launch is gone)."""
+        progress = self.progress()
+        while True:
+            with self._cond:
                 for at, line in self.lines:
                     if at >= after and match(line):
                         return at
-                if time.monotonic() > deadline or (self.proc.poll() is not None
-                                                   and not any(t.is_alive()
-                                                               for t in self._readers)):
-                    raise AssertionError(f"no such line after {timeout:.0f} s:\n{self.text()}")
+                if self.proc.poll() is not None and not any(t.is_alive()
+                                                            for t in self._readers):
+                    raise AssertionError(f"launch ended without such a line:\n{self.text()}")
                 self._cond.wait(0.1)
+            if progress.stalled_for() > timeout:
+                raise AssertionError(f"no such line and no progress for {timeout:.0f} s:\n"
+                                     f"{self.text()}")
 
     def wait_text(self, text: str, timeout: float, after: float = 0.0) -> float:
         return self.wait(lambda line: text in line, timeout, after)
@@ -147,8 +173,18 @@ class LaunchRun:
                 continue
         raise AssertionError(f"no {service} process under launch {self.proc.pid}")
 
-    def finish(self, timeout: float = 120.0) -> int:
-        code = self.proc.wait(timeout)
+    def finish(self, timeout: float = STALL_S) -> int:
+        """Launch's exit code, however long the run takes; fails only when the cell shows
+        no progress for ``timeout``."""
+        progress = self.progress()
+        while True:
+            try:
+                code = self.proc.wait(1.0)
+                break
+            except subprocess.TimeoutExpired:
+                if progress.stalled_for() > timeout:
+                    raise AssertionError(f"launch made no progress for {timeout:.0f} s:\n"
+                                         f"{self.text()}") from None
         for t in self._readers:
             t.join(10)
         return code
@@ -220,11 +256,11 @@ def report_latency(what: str, seconds: float) -> None:
 
 def test_tracker_stopped_then_killed_learning_freezes_and_resumes(tmp_path, launched):
     out = tmp_path / "run"
-    run = LaunchRun([str(short_launch_file(tmp_path, restartable=("tracker",))), "--cycles",
+    run = LaunchRun([str(short_launch_file(tmp_path)), "--cycles",
                      "24", "--entry", "tcp/127.0.0.1:17871", "--out", str(out)])
     launched.append(run)
     rc_log = out / "logs" / "rc.log"
-    run.wait_cycle(1, 240)  # the cell is learning
+    run.wait_cycle(1, STALL_S)  # the cell is learning
 
     # SIGSTOP: the process lives, its zenoh session goes silent; the 1 s lease runs out
     t_stop = time.time()
@@ -244,7 +280,8 @@ def test_tracker_stopped_then_killed_learning_freezes_and_resumes(tmp_path, laun
 
     time.sleep(1.0)  # measuring again before the next fault
 
-    # SIGKILL of a restartable tracker: launch restarts it, the rc freezes until it is back
+    # SIGKILL of the tracker (restartable by default): launch restarts it, the rc freezes
+    # until it is back
     t_kill = time.time()
     flaps = sum(1 for at, line in run.lines if t_cont < at < t_kill and "tracker lost" in line)
     print(f"\n[faults] tracker lost again after SIGCONT (token flapping): {flaps} time(s)")
@@ -257,7 +294,7 @@ def test_tracker_stopped_then_killed_learning_freezes_and_resumes(tmp_path, laun
     report_latency("tracker SIGKILL -> rc learns again (restart included)",
                    t_rc_back2 - t_kill)
 
-    code = run.finish(300)
+    code = run.finish()
     assert code == 0, run.text()
     assert "exit codes {'recorder': 0, 'sim': 0, 'tracker': 0, 'rc': 0}" in run.text()
     assert 0 < t_rc - t_stop < DETECT_S
@@ -299,7 +336,7 @@ def sim_stopped(tmp_path_factory) -> Iterator[dict]:
     run = LaunchRun([str(short_launch_file(tmp)), "--cycles", "60", "--entry",
                      "tcp/127.0.0.1:17872", "--out", str(out)])
     try:
-        run.wait_cycle(0, 240)
+        run.wait_cycle(0, STALL_S)
         t_stop = time.time()
         os.kill(run.pid("sim"), signal.SIGSTOP)
         t_launch = run.wait_text("vision-rc launch: sim lost (liveliness token gone; its "
@@ -315,7 +352,7 @@ def sim_stopped(tmp_path_factory) -> Iterator[dict]:
         os.kill(run.pid("sim"), signal.SIGKILL)
         t_dead = run.wait_text("vision-rc launch: sim exited with -9; stopping the set", 60,
                                after=t_kill)
-        code = run.finish(120)
+        code = run.finish()
     finally:
         for pid in _descendants(run.proc.pid):
             with contextlib.suppress(OSError):
@@ -348,6 +385,35 @@ def test_a_killed_sim_stops_the_set_and_the_log_is_finished(sim_stopped):
         assert f"{name} stopped (exit 0)" in (s["out"] / "logs" / f"{name}.log").read_text()
     run = read_run(s["out"] / "run.mcap")  # the recorder finished its file on SIGINT
     assert run.topics.get(m.SIM_STATUS, 0) > 0
+    # the summary of the cycles completed before the sim died, as `vision-rc report` has it
+    summary = json.loads((s["out"] / "summary.json").read_text())
+    assert 0 < len(summary["cycles"]) == len(run.scorer.complete_cycles())
+    assert "wrote the summary of the" in text and (s["out"] / "report.png").is_file()
+
+
+def test_a_killed_rc_stops_the_set_safely_and_the_summary_is_written(tmp_path, launched):
+    """The rc is fatal (it holds the learned control points): the robot gets nothing more
+    to follow (it holds, every setpoint it took within the limits), launch stops the set,
+    exits 1 naming the rc, and still writes the summary of the complete cycles."""
+    out = tmp_path / "run"
+    run = LaunchRun([str(short_launch_file(tmp_path)), "--cycles", "60", "--entry",
+                     "tcp/127.0.0.1:17876", "--out", str(out)])
+    launched.append(run)
+    run.wait_cycle(1, STALL_S)
+    os.kill(run.pid("rc"), signal.SIGKILL)
+    code = run.finish()
+    text = run.text()
+    assert code == 1, text
+    assert "required service 'rc' exited with code -9; stopped the others" in text
+    for name in ("tracker", "sim", "recorder"):
+        assert f"{name} stopped (exit 0)" in (out / "logs" / f"{name}.log").read_text()
+    log = messages(out / "run.mcap", m.SIM_STATUS)
+    assert not [s for _, s in log[m.SIM_STATUS] if s.refused]  # nothing unsafe was sent
+    summary = json.loads((out / "summary.json").read_text())
+    assert len(summary["cycles"]) >= 2  # cycles 0 and 1 were complete before the kill
+    from vision_rc.apps.report import summary as summary_of
+
+    assert summary == summary_of(read_run(out / "run.mcap"), 60)  # the log's complete cycles
 
 
 def test_the_rc_says_when_the_sim_is_lost_and_back(sim_stopped):
@@ -368,24 +434,26 @@ def test_the_cell_resumes_when_a_stopped_sim_continues(sim_stopped):
 # --------------------------------------------------------------------------- recorder
 
 
-def test_a_killed_recorder_is_named_and_its_log_salvaged(tmp_path, launched):
+def test_a_killed_recorder_that_may_not_restart_is_named_and_its_log_salvaged(tmp_path,
+                                                                              launched):
     out = tmp_path / "run"
-    run = LaunchRun([str(short_launch_file(tmp_path)), "--cycles", "60", "--entry",
-                     "tcp/127.0.0.1:17873", "--out", str(out)])
+    run = LaunchRun([str(short_launch_file(tmp_path, fatal=("recorder",))), "--cycles", "60",
+                     "--entry", "tcp/127.0.0.1:17873", "--out", str(out)])
     launched.append(run)
-    run.wait_cycle(1, 240)
+    run.wait_cycle(1, STALL_S)
     t_kill = time.time()
     os.kill(run.pid("recorder"), signal.SIGKILL)
-    code = run.finish(120)
+    code = run.finish()
     text = run.text()
     assert code == 1, text
     assert "required service 'recorder' exited with code -9; stopped the others" in text
-    salvaged = re.search(r"salvaged (\d+) messages .* into (\S+)", text)
+    salvaged = re.search(r"salvaged (\d+) messages .* into (\S+) \(the raw file kept as "
+                         r"run\.crashed\.mcap\)", text)
     assert salvaged, text
-    with pytest.raises(DecodeError, match=r"run\.mcap: truncated: the record at byte \d+"):
-        check_log(out / "run.mcap")
+    with pytest.raises(DecodeError, match=r"run\.crashed\.mcap: truncated: the record at byte"):
+        check_log(out / "run.crashed.mcap")
     recovered = Path(salvaged.group(2))
-    assert recovered == out / "run.recovered.mcap"
+    assert recovered == out / "run.mcap"  # the salvage takes the crashed file's place
     check_log(recovered)  # whole
     log = read_run(recovered)  # a finished, readable log with the cell's topics
     assert {m.TRACKER_ERROR, m.TRUTH_ERROR, m.ROBOT_SETPOINTS, m.CAMERA_RGB} <= {
@@ -398,38 +466,78 @@ def test_a_killed_recorder_is_named_and_its_log_salvaged(tmp_path, launched):
     lost = t_kill - last / 1e9
     report_latency("recorder SIGKILL: wall time lost from the log", lost)
     assert 0 < lost < LOSS_S + 0.5  # "about 1 s": the recorder flushes every 0.5 s
+    # the summary of what the salvage holds is written all the same
+    cycles = json.loads((out / "summary.json").read_text())["cycles"]
+    assert len(cycles) == len(log.scorer.complete_cycles()) >= 2
 
 
-def test_a_restartable_recorder_is_restarted_and_the_parts_joined(tmp_path, launched):
+def test_a_killed_recorder_continues_in_a_new_segment_that_report_reads_with_the_first(
+        tmp_path, launched):
+    """Restarted by default: ``run.mcap`` (the crashed segment, replaced by its salvage)
+    then ``run-1.mcap``; ``vision-rc report run.mcap`` reads both, and the summary covers
+    every cycle of the run."""
     out = tmp_path / "run"
-    run = LaunchRun([str(short_launch_file(tmp_path, restartable=("recorder",))), "--cycles",
-                     "8", "--entry", "tcp/127.0.0.1:17875", "--out", str(out)])
+    run = LaunchRun([str(short_launch_file(tmp_path)), "--cycles", "8", "--entry",
+                     "tcp/127.0.0.1:17875", "--out", str(out)])
     launched.append(run)
-    run.wait_cycle(1, 240)
+    run.wait_cycle(1, STALL_S)
     t_kill = time.time()
     os.kill(run.pid("recorder"), signal.SIGKILL)
     t_restart = run.wait_text("recorder exited with -9; restarting it (1/3)", 30, after=t_kill)
-    code = run.finish(300)
+    code = run.finish()
     text = run.text()
     assert code == 0, text
-    assert "joined run.recovered.mcap, run.restart1.mcap" in text
-    assert (out / "run.crashed.mcap").is_file()  # the raw crashed file is kept
+    assert "exit codes {'recorder': 0, 'sim': 0, 'tracker': 0, 'rc': 0}" in text
+    assert (out / "logs" / "recorder.restart1.log").is_file()
     with pytest.raises(DecodeError, match="truncated"):
-        check_log(out / "run.crashed.mcap")
-    check_log(out / "run.mcap")
-    from mcap.reader import make_reader
+        check_log(out / "run.crashed.mcap")  # the raw crashed file is kept
+    first, second = check_log(out / "run.mcap"), check_log(out / "run-1.mcap")  # both whole
+    assert first.messages > 0 and second.messages > 0
+    from vision_rc.apps.logtools import segment_messages, segments
 
-    with open(out / "run.mcap", "rb") as f:
-        stamps = sorted(msg.log_time / 1e9 for _, _, msg in make_reader(f).iter_messages())
+    assert segments(out / "run.mcap") == [out / "run.mcap", out / "run-1.mcap"]
+    stamps = [msg.log_time / 1e9 for _, _, msg in segment_messages(out / "run.mcap")]
+    assert stamps == sorted(stamps) and len(stamps) == first.messages + second.messages
     gaps = [(b - a, a) for a, b in itertools.pairwise(stamps)]
     gap, gap_start = max(gaps)
-    report_latency("recorder SIGKILL + restart: longest hole in the joined log", gap)
+    report_latency("recorder SIGKILL + restart: longest hole across the segments", gap)
     report_latency("recorder SIGKILL -> launch restarts it", t_restart - t_kill)
     assert gap_start < t_kill < gap_start + gap  # the hole is the crash
     assert t_kill - gap_start < LOSS_S + 0.5  # what was lost before the crash
-    run_log = read_run(out / "run.mcap")
-    assert run_log.scorer.complete_cycles()  # the summary and report cover the run
-    assert (out / "summary.json").is_file() and (out / "report.png").is_file()
+    # report reads the two segments as one run: every cycle, the same summary launch wrote
+    proc = _cli("report", str(out / "run.mcap"), "--out", str(tmp_path / "report"),
+                "--no-plot")
+    assert proc.returncode == 0, proc.stderr
+    assert "read 2 segments: run.mcap, run-1.mcap" in proc.stdout
+    again = json.loads((tmp_path / "report" / "summary.json").read_text())
+    assert again == json.loads((out / "summary.json").read_text())
+    assert [c["cycle"] for c in again["cycles"]] == list(range(8))
+    alone = read_run(out / "run-1.mcap")  # a segment is a whole log on its own too
+    assert alone.meta["n"] == 12 and alone.topics.get(m.TRUTH_ERROR, 0) > 0
+
+
+def test_a_service_that_keeps_crashing_stops_the_set_with_the_reason(tmp_path):
+    """A tracker that dies at once every time: restarted 3 times within 60 s, then the
+    set stops, naming the service and why."""
+    from vision_rc.config.launch import load_launch_file
+
+    launch_file = load_launch_file(short_launch_file(tmp_path), {"service": [
+        {"name": "recorder"}, {"name": "sim"}, {"name": "tracker", "args": ["--no-such-option"]},
+        {"name": "rc"}]}).write(tmp_path / "crashing.toml")
+    run = LaunchRun([str(launch_file), "--entry", "tcp/127.0.0.1:17877", "--out",
+                     str(tmp_path / "run"), "--quiet"])
+    try:
+        code = run.finish()
+    finally:
+        run.close()
+    text = run.text()
+    assert code == 1, text
+    for k in (1, 2, 3):
+        assert f"tracker exited with 2; restarting it ({k}/3)" in text
+    assert ("required service 'tracker' exited with code 2 (crashed 4 times within 60 s; "
+            "restarted at most 3 times in that window)") in text
+    assert "--no-such-option" in text  # its last log lines
+    assert (tmp_path / "run" / "logs" / "tracker.restart3.log").is_file()
 
 
 # --------------------------------------------------------------------------- damaged logs
@@ -523,11 +631,11 @@ def test_a_realtime_underrun_is_followed_by_a_smooth_reentry(tmp_path, launched)
     run = LaunchRun([str(short_launch_file(tmp_path)), "--mode", "realtime", "--cycles",
                      "8", "--entry", "tcp/127.0.0.1:17873", "--out", str(out)])
     launched.append(run)
-    run.wait_cycle(2, 240)
+    run.wait_cycle(2, STALL_S)
     os.kill(run.pid("rc"), signal.SIGSTOP)
     time.sleep(0.6)  # 3 knots of 0.1 s beyond the rc's 2-knot lookahead; < the 1 s lease
     os.kill(run.pid("rc"), signal.SIGCONT)
-    code = run.finish(300)
+    code = run.finish()
     assert code == 0, run.text()
     rc_log = (out / "logs" / "rc.log").read_text()
     sim_log = (out / "logs" / "sim.log").read_text()

@@ -19,7 +19,7 @@ from vision_rc.apps.report import read_run
 from vision_rc.config.launch import load_launch_file
 from vision_rc.wire import messages as m
 
-pytestmark = [pytest.mark.integration, pytest.mark.slow]
+pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.timeout(3600)]
 
 SHORT = ["--n", "12", "--T", "0.1", "--camera-rate", "0", "--seed", "3"]
 
