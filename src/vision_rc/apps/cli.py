@@ -8,10 +8,11 @@ only when it is called, so ``vision-rc detect`` never pays for pybullet and
 from __future__ import annotations
 
 import importlib
+import re
 import sys
 from collections.abc import Sequence
 
-__all__ = ["COMMANDS", "main"]
+__all__ = ["COMMANDS", "describe", "main"]
 
 #: subcommand -> (module with ``main(argv) -> int``, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -31,19 +32,43 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+#: reST roles with an explicit title (``:func:`title <target>```) and without one
+_ROLE_TITLED = re.compile(r":[a-z:]+:`([^`<]*?)\s*<[^`>]*>`")
+_ROLE = re.compile(r":[a-z:]+:`(~?)([^`]*)`")
+_LITERAL = re.compile(r"``([^`]*)``")
+
+
+def describe(doc: str | None, paragraphs: int | None = 1) -> str:
+    """A command's ``--help`` description from its module docstring: its first
+    ``paragraphs`` paragraphs (None: all) as plain text, reST literals and roles reduced
+    to their text (a ``~`` target to its last name, as Sphinx shows it)."""
+    if not doc:
+        return ""
+    text = "\n\n".join(doc.strip().split("\n\n")[:paragraphs])
+    text = _ROLE_TITLED.sub(lambda m: m.group(1), text)
+    text = _ROLE.sub(lambda m: m.group(2).rsplit(".", 1)[-1] if m.group(1) else m.group(2),
+                     text)
+    return _LITERAL.sub(lambda m: m.group(1), text)
+
+
 def _usage() -> str:
     width = max(len(name) for name in COMMANDS)
-    lines = ["usage: vision-rc COMMAND [ARGS...]", "", "commands:"]
+    lines = ["usage: vision-rc [--version] [-h] COMMAND [ARGS...]", "", "commands:"]
     lines += [f"  {name:<{width}}  {text}" for name, (_, text) in COMMANDS.items()]
-    lines += ["", "vision-rc COMMAND --help shows the options of one command."]
+    lines += ["", "options:", f"  {'--version':<{width}}  print the version and exit",
+              f"  {'-h, --help':<{width}}  show this message and exit",
+              "", "vision-rc COMMAND --help shows the options of one command."]
     return "\n".join(lines)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
-    if not args or args[0] in {"-h", "--help"}:
+    if not args:  # a bare vision-rc: a usage error
+        print(_usage(), file=sys.stderr)
+        return 2
+    if args[0] in {"-h", "--help"}:
         print(_usage())
-        return 0 if args else 2
+        return 0
     if args[0] == "--version":
         from vision_rc import __version__
 

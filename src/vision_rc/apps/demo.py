@@ -18,6 +18,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from vision_rc.apps.cli import describe
 from vision_rc.config.paths import CHECKOUT_LAUNCH_FILE
 
 __all__ = ["main"]
@@ -25,7 +26,8 @@ __all__ = ["main"]
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="vision-rc demo", description=__doc__,
+    p = argparse.ArgumentParser(prog="vision-rc demo",
+                                description=describe(__doc__, paragraphs=None),
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--core", action="store_true",
                    help="run the core's lagged-plant demo instead of the workspace cell")
@@ -44,8 +46,8 @@ def _run_core(args: argparse.Namespace, rest: list[str]) -> int:
     from vision_rc.apps.lagdemo import LagDemoConfig, run_lag_demo, write_summary
 
     extra = argparse.ArgumentParser(prog="vision-rc demo --core")
-    extra.add_argument("--cycles", type=int, default=8)
-    extra.add_argument("--seed", type=int, default=0)
+    extra.add_argument("--cycles", type=int, default=8, help="learning cycles (default 8)")
+    extra.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     opts = extra.parse_args(rest)
     summary = run_lag_demo(LagDemoConfig(cycles=opts.cycles, seed=opts.seed))
     out = args.out or Path("runs") / f"core-{_stamp()}"

@@ -24,6 +24,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from vision_rc.apps.cli import describe
 from vision_rc.errors import ConfigError, DecodeError, VisionRCError
 from vision_rc.vision.depth import fit_marker_plane, fuse_pose
 from vision_rc.vision.detect import REFINEMENTS, DetectorConfig, MarkerDetector, to_gray
@@ -100,7 +101,7 @@ def detect_image(image: NDArray[Any], detector: MarkerDetector,
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="vision-rc detect", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="vision-rc detect", description=describe(__doc__))
     p.add_argument("images", nargs="+", metavar="IMAGE", help="image files (any OpenCV format)")
     p.add_argument("--dictionary", default="DICT_6X6_250",
                    help="predefined dictionary name or FileStorage YAML (default DICT_6X6_250)")

@@ -71,6 +71,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+from vision_rc.apps.cli import describe
 from vision_rc.apps.logtools import crashed_name, recover, segment_name
 from vision_rc.apps.progress import Liveliness, Monitor, follow, nothing_learned
 from vision_rc.apps.report import read_run, summary, write_report
@@ -572,28 +573,33 @@ def claim_entry(launch: LaunchFile, out: Path) -> EntryLock | str:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="vision-rc launch", description=__doc__.splitlines()[0],
+        prog="vision-rc launch", description=describe(__doc__),
         epilog="exit codes: 0 done; 1 a required service died or exited non-zero (or the "
                "log is unreadable); 2 a bad launch file, or the cell check failed (nothing "
                "started); 3 the run learned nothing (the tracker accepted no via-point frame)")
-    parser.add_argument("launch_file", type=Path, nargs="?", default=Path("services/cell.toml"))
+    parser.add_argument("launch_file", type=Path, nargs="?", default=Path("services/cell.toml"),
+                        help="the launch file (default services/cell.toml)")
     parser.add_argument("--cycles", type=int, help="stop after K complete cycles "
                         "(default: the file's [scenario] cycles)")
     parser.add_argument("--out", type=Path, help="run folder (default runs/<timestamp>)")
     parser.add_argument("--summary", type=Path, help="also write summary.json here")
     parser.add_argument("--paper", action="store_true",
                         help="every parameter of the paper's Scenario B (T = 1 s)")
-    parser.add_argument("--seed", type=int)
+    parser.add_argument("--seed", type=int, help="random seed, overrides the cell file")
     parser.add_argument("--entry", help="entry endpoint, e.g. tcp/127.0.0.1:7447, or 'auto' "
                         "(a free loopback port); one cell per endpoint on a machine")
-    parser.add_argument("--zenoh-config", type=Path)
-    parser.add_argument("--cell")
-    parser.add_argument("--n", type=int)
-    parser.add_argument("--T", type=float)
-    parser.add_argument("--kp", type=float)
-    parser.add_argument("--degree", type=int)
-    parser.add_argument("--mode", choices=tuple(Mode))
-    parser.add_argument("--camera-rate", type=float, dest="camera_rate_hz")
+    parser.add_argument("--zenoh-config", type=Path,
+                        help="zenoh config file (several hosts); replaces the loopback defaults")
+    parser.add_argument("--cell", help="cell name (zenoh prefix vrc/<cell>/), overrides the file")
+    parser.add_argument("--n", type=int, help="via-points per cycle, overrides the cell file")
+    parser.add_argument("--T", type=float, help="knot span (s), overrides the cell file")
+    parser.add_argument("--kp", type=float, help="learning gain, Kp = kp * I6")
+    parser.add_argument("--degree", type=int, help="spline degree (3 or 5)")
+    parser.add_argument("--mode", choices=tuple(Mode),
+                        help="how the run keeps time (lockstep: deterministic; realtime: the "
+                             "wall clock), overrides the cell file")
+    parser.add_argument("--camera-rate", type=float, dest="camera_rate_hz",
+                        help="free-running camera rate (Hz, 0 = via-point frames only)")
     parser.add_argument("--remote", nargs="+", default=[], metavar="SERVICE",
                         choices=("sim", "tracker", "rc"),
                         help="services of the launch file that run on another host: not "

@@ -37,6 +37,7 @@ from mcap.records import Attachment, Channel, Chunk, DataEnd, Message, Metadata,
 from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
 
+from vision_rc.apps.cli import describe
 from vision_rc.errors import DecodeError
 
 __all__ = ["CHUNK_ERRORS", "LogCheck", "RecoverStats", "check_log", "crashed_name",
@@ -285,11 +286,11 @@ def merge(srcs: Sequence[Path], dst: Path) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="vision-rc log", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="vision-rc log", description=describe(__doc__))
     sub = parser.add_subparsers(dest="command", required=True)
     rec = sub.add_parser("recover", help="salvage an unfinished MCAP into a finished one")
-    rec.add_argument("src", type=Path)
-    rec.add_argument("dst", type=Path)
+    rec.add_argument("src", type=Path, help="the unfinished or damaged MCAP log")
+    rec.add_argument("dst", type=Path, help="where to write the recovered log (not SRC)")
     args = parser.parse_args(list(argv) if argv is not None else None)
     if args.src.resolve() == args.dst.resolve():
         print("vision-rc log recover: OUT must differ from IN", file=sys.stderr)

@@ -27,6 +27,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Final
 
+from vision_rc.apps.cli import describe
 from vision_rc.apps.logtools import CHUNK_ERRORS, damage_error
 from vision_rc.errors import ConfigError, DecodeError
 from vision_rc.wire import messages as msg
@@ -82,14 +83,17 @@ def live_rc(transport: Any, stop: threading.Event, timeout: float = LIVE_CHECK_S
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="vision-rc play", description=__doc__.splitlines()[0])
-    parser.add_argument("mcap", type=Path)
+    parser = argparse.ArgumentParser(prog="vision-rc play", description=describe(__doc__))
+    parser.add_argument("mcap", type=Path, help="the run log (runs/<name>/run.mcap)")
     parser.add_argument("--rate", type=float, default=1.0,
                         help="playback speed (1 = recorded timing, 0 = as fast as possible)")
     parser.add_argument("--topics", nargs="+", help="only these channels (e.g. camera/rgb)")
-    parser.add_argument("--cell", default=msg.DEFAULT_CELL_NAME)
-    parser.add_argument("--entry", default=DEFAULT_ENTRY)
-    parser.add_argument("--zenoh-config", type=Path)
+    parser.add_argument("--cell", default=msg.DEFAULT_CELL_NAME,
+                        help=f"cell name (prefix vrc/<cell>/, default {msg.DEFAULT_CELL_NAME})")
+    parser.add_argument("--entry", default=DEFAULT_ENTRY,
+                        help=f"entry endpoint to publish on (default {DEFAULT_ENTRY})")
+    parser.add_argument("--zenoh-config", type=Path,
+                        help="zenoh config file (several hosts); replaces the loopback defaults")
     parser.add_argument("--wait-for", nargs="+", default=[],
                         help="services whose liveliness token must be seen first")
     parser.add_argument("--timeout", type=float, default=60.0,

@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from vision_rc.apps.cli import describe
 from vision_rc.errors import DecodeError
 from vision_rc.task.schedule import Schedule
 from vision_rc.wire import messages as msg
@@ -371,7 +372,7 @@ def row(c: dict[str, Any]) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="vision-rc report", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="vision-rc report", description=describe(__doc__))
     parser.add_argument("mcap", type=Path, help="run log (runs/<name>/run.mcap; the segments "
                         "run-1.mcap, ... of a restarted recorder are read with it)")
     parser.add_argument("--out", type=Path, help="output folder (default: beside the log)")

@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from vision_rc.apps.cli import describe
 from vision_rc.config.calib import load_transform
 from vision_rc.config.cell import DEFAULT_CELL_FILE, CellConfig, load_cell_config
 from vision_rc.core.bspline import BSplineGenerator, sample_periodic
@@ -298,22 +299,30 @@ _HEADER = (f"{'cycle':>5}  {'knot rms':>11} {'knot max':>11} {'path max':>11}  "
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="vision-rc run", description=__doc__.split("\n")[0])
-    parser.add_argument("--space", choices=["joint", "workspace"], default="joint")
-    parser.add_argument("--cycles", type=int, default=8)
-    parser.add_argument("--seed", type=int, default=0)
+    parser = argparse.ArgumentParser(prog="vision-rc run", description=describe(__doc__))
+    parser.add_argument("--space", choices=["joint", "workspace"], default="joint",
+                        help="joint: learn on the encoders (this command); workspace runs as "
+                             "the multi-process cell (vision-rc demo)")
+    parser.add_argument("--cycles", type=int, default=8, help="learning cycles (default 8)")
+    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     parser.add_argument("--summary", type=Path, default=None, help="write summary.json here")
     parser.add_argument("--config", type=Path, default=DEFAULT_CELL_FILE, help="cell TOML file")
     parser.add_argument("--n", type=int, default=None, help="via-points (default: cell file)")
     parser.add_argument("--T", type=float, default=None, help="knot span, s (default: cell file)")
-    parser.add_argument("--kp", type=float, default=None)
-    parser.add_argument("--degree", type=int, default=None)
+    parser.add_argument("--kp", type=float, default=None,
+                        help="learning gain (default: cell file)")
+    parser.add_argument("--degree", type=int, default=None,
+                        help="spline degree, 3 or 5 (default: cell file)")
     parser.add_argument("--seam", choices=["continuous", "cycle"], default="continuous",
                         help="how the learning law crosses the end of a cycle (core BSplineRC)")
     parser.add_argument("--no-learning", action="store_true",
                         help="run the nominal reference every cycle (the RC off)")
-    parser.add_argument("--quiet", action="store_true")
+    parser.add_argument("--quiet", action="store_true", help="no table, no timing")
+    parser.add_argument("--json", action="store_true",
+                        help="print the summary (as summary.json) to stdout as one JSON "
+                             "object; the table goes to stderr")
     args = parser.parse_args(argv)
+    out = sys.stderr if args.json else sys.stdout
     if args.space == "workspace":
         print("vision-rc run: the workspace scenario runs as the multi-process cell "
               "(vision-rc demo / vision-rc launch services/cell.toml)", file=sys.stderr)
@@ -333,13 +342,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             where = "" if config.path_file is None else f", path {config.path_file.name}"
             print(f"joint-space RC on {config.urdf.name}{where}: n = {n}, T = {config.T} s, "
                   f"Ts = {config.Ts} s, degree {degree}, kp = {kp}, "
-                  f"learning {'off' if args.no_learning else 'on'}, seed {args.seed}")
-            print(_HEADER)
+                  f"learning {'off' if args.no_learning else 'on'}, seed {args.seed}",
+                  file=out)
+            print(_HEADER, file=out)
         wall = time.perf_counter()
         result = run_joint(config, args.cycles, args.seed, learning=not args.no_learning,
                            n=n, kp=kp, degree=degree, seam=args.seam,
-                           progress=None if args.quiet else lambda row: print(_format_row(row),
-                                                                               flush=True))
+                           progress=None if args.quiet else
+                           lambda row: print(_format_row(row), file=out, flush=True))
         wall = time.perf_counter() - wall
     except VisionRCError as exc:
         print(f"vision-rc run: {exc}", file=sys.stderr)
@@ -351,22 +361,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{result.samples} samples ({sim_s:.1f} s simulated) in {wall:.2f} s: "
               f"{sim_s / wall:.1f}x real time; cell {t['cell_s']:.2f} s, generator+rc "
               f"{t['generator_rc_s']:.2f} s, IK {t['ik_s']:.3f} s, bookkeeping "
-              f"{t['bookkeeping_s']:.2f} s")
+              f"{t['bookkeeping_s']:.2f} s", file=out)
         if result.cycles >= 4 and not args.no_learning:
             c = predicted_contraction(result, degree, config.r, kp)
             pairs = ", ".join(f"{k}->{k + 1}: {c['predicted'][k]:.3f}/{c['observed'][k]:.3f}"
                               for k in c["predicted"])
             print(f"stability_report on learning cycles 1-2: kp_max {c['kp_max']:.3f}, "
                   f"sup|1-kp H G| {c['bound']:.3f}; per-cycle contraction predicted/observed "
-                  f"{pairs}; geometric mean {c['predicted_mean']:.3f}/{c['observed_mean']:.3f}")
+                  f"{pairs}; geometric mean {c['predicted_mean']:.3f}/{c['observed_mean']:.3f}",
+                  file=out)
             lo, hi = c["rate_interval"]
             print(f"asymptotic rate per cycle {c['rate']:.3f} (95 % interval {lo:.3f}-{hi:.3f}),"
-                  f" excitation {c['excitation']}")
+                  f" excitation {c['excitation']}", file=out)
             for sentence in c["warnings"]:
-                print(f"  warning: {sentence}")
+                print(f"  warning: {sentence}", file=out)
     if args.summary is not None:
         args.summary.parent.mkdir(parents=True, exist_ok=True)
         args.summary.write_text(json.dumps(data, indent=1) + "\n")
+    if args.json:
+        print(json.dumps(data), flush=True)
     return 0
 
 

@@ -51,6 +51,7 @@ from typing import Any
 import foxglove
 from foxglove.websocket import ChannelView, Client, ServerListener
 
+from vision_rc.apps.cli import describe
 from vision_rc.errors import ConfigError
 from vision_rc.wire import messages as msg
 from vision_rc.wire.transport import (
@@ -303,19 +304,22 @@ def start_view(config: TransportConfig, port: int = DEFAULT_PORT, *, host: str =
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="vision-rc view", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="vision-rc view", description=describe(__doc__))
     parser.add_argument("--port", type=int, default=DEFAULT_PORT,
                         help=f"WebSocket port (default {DEFAULT_PORT}; 0 = any free port)")
     parser.add_argument("--host", default="127.0.0.1",
                         help="address to serve on (default loopback; 0.0.0.0 for every host)")
-    parser.add_argument("--cell", default=msg.DEFAULT_CELL_NAME)
+    parser.add_argument("--cell", default=msg.DEFAULT_CELL_NAME,
+                        help=f"cell name (prefix vrc/<cell>/, default {msg.DEFAULT_CELL_NAME})")
     parser.add_argument("--entry", default=DEFAULT_ENTRY,
                         help=f"the cell's entry endpoint (default {DEFAULT_ENTRY})")
-    parser.add_argument("--zenoh-config", type=Path)
+    parser.add_argument("--zenoh-config", type=Path,
+                        help="zenoh config file (several hosts); replaces the loopback defaults")
     parser.add_argument("--backlog", type=int, default=DEFAULT_BACKLOG,
                         help="messages queued per viewer before its oldest is dropped "
                              f"(default {DEFAULT_BACKLOG})")
-    parser.add_argument("--log-level", default="WARNING")
+    parser.add_argument("--log-level", default="WARNING",
+                        help="logging level (DEBUG, INFO, WARNING, ERROR; default WARNING)")
     args = parser.parse_args(list(argv) if argv is not None else None)
     logging.basicConfig(level=getattr(logging, args.log_level.upper(), logging.WARNING),
                         stream=sys.stderr, format="%(asctime)s view %(levelname)s: %(message)s")

@@ -66,7 +66,8 @@ def base_parser(service: str, description: str) -> argparse.ArgumentParser:
     parser.add_argument("--T", type=float, help="knot span (s), overrides the file")
     parser.add_argument("--degree", type=int, help="spline degree (3 or 5)")
     parser.add_argument("--kp", type=float, help="learning gain, Kp = kp * I6")
-    parser.add_argument("--mode", choices=tuple(Mode))
+    parser.add_argument("--mode", choices=tuple(Mode),
+                        help="how the run keeps time (lockstep or realtime), overrides the file")
     parser.add_argument("--camera-rate", type=float, dest="camera_rate_hz",
                         help="free-running camera rate (Hz, 0 = via-point frames only)")
     parser.add_argument("--lead-in", type=float, dest="lead_in_s",
@@ -76,7 +77,8 @@ def base_parser(service: str, description: str) -> argparse.ArgumentParser:
     parser.add_argument("--alone", action="store_true",
                         help="run as the only service of the set: publish without waiting for "
                              "consumers (replays, tests)")
-    parser.add_argument("--log-level", default="INFO")
+    parser.add_argument("--log-level", default="INFO",
+                        help="logging level (DEBUG, INFO, WARNING, ERROR; default INFO)")
     return parser
 
 
