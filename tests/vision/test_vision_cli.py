@@ -85,7 +85,11 @@ def test_depth_file_conventions(rendered):
     (["{out}/rgb0.png", "--depth", "{out}/depth0.npy", "--json"], "needs --camera"),
     (["{out}/rgb0.png", "{out}/rgb1.png", "--camera", "{calib}/camera_info.yaml",
       "--marker-length", "0.12", "--depth", "{out}/depth0.npy", "--json"], "one file per image"),
-    (["{out}/rgb0.png", "--camera", "{calib}/marker.yaml", "--json"], "camera_info needs"),
+    (["{out}/rgb0.png", "--camera", "{calib}/marker.yaml", "--marker-length", "0.12",
+      "--json"], "camera_info needs"),
+    (["{out}/rgb0.png", "--marker-length", "0.12", "--json"], "--marker-length needs --camera"),
+    (["{out}/rgb0.png", "--camera", "{calib}/camera_info.yaml", "--json"],
+     "--camera needs --marker-length"),
     (["{out}/rgb0.png", "--camera", "{calib}/camera_info.yaml", "--marker-length", "-1",
       "--json"], "positive length"),
 ])
@@ -101,5 +105,36 @@ def test_wrong_image_size_for_the_camera(rendered, capsys, tmp_path):
     small = CameraIntrinsics.from_fov(320, 240).to_camera_info()
     (tmp_path / "small.yaml").write_text(yaml.safe_dump(small))
     code, _, err = _run(capsys, [out / "rgb0.png", "--camera", tmp_path / "small.yaml",
-                                 "--json"])
+                                 "--marker-length", "0.12", "--json"])
     assert code == 2 and "320x240" in err
+
+
+def test_a_filestorage_camera_file_without_an_image_size_is_refused(rendered, capsys,
+                                                                     tmp_path):
+    out, _ = rendered
+    camera = tmp_path / "no_size.yml"
+    fs = cv2.FileStorage(str(camera), cv2.FILE_STORAGE_WRITE)
+    fs.write("camera_matrix", CameraIntrinsics.from_fov(640, 480).camera_matrix)
+    fs.write("distortion_coefficients", np.zeros((5, 1)))
+    fs.release()
+    code, _, err = _run(capsys, [out / "rgb0.png", "--camera", camera,
+                                 "--marker-length", "0.12", "--json"])
+    assert code == 2
+    assert "no image_width and image_height" in err and "no_size.yml" in err
+
+
+def test_without_json_the_detections_are_text_one_line_per_marker(rendered, capsys):
+    out, _ = rendered
+    args = [str(out / "rgb0.png"), "--camera", str(CALIB / "camera_info.yaml"),
+            "--marker-length", "0.12"]
+    assert main(args) == 0
+    text = capsys.readouterr().out
+    assert main([*args, "--json"]) == 0
+    (marker,) = json.loads(capsys.readouterr().out)["images"][0]["markers"]
+    lines = text.splitlines()
+    assert lines[0].endswith("(640x480): 1 marker(s)")
+    assert lines[1].startswith(f"  id {marker['id']}: corners ")
+    z = marker["camera_T_marker"][2][3]
+    assert f"{z:.4f}] m" in lines[1] and len(lines) == 2
+    with pytest.raises(json.JSONDecodeError):
+        json.loads(text)

@@ -155,7 +155,8 @@ def test_single_marker_poses_agree_with_the_board(name):
 
 
 def test_grid_board_with_a_filestorage_dictionary():
-    camera = load_camera(DATA / "tutorial_camera_params.yml")  # nominal, not verified
+    # nominal, not verified; the file has no image size: gboriginal.png's
+    camera = load_camera(DATA / "tutorial_camera_params.yml", image_size=(640, 480))
     spec = BoardSpec("grid", (5, 7), marker_m=0.04, separation_m=0.01,
                      dictionary=str(DATA / "tutorial_dict.yml"))
     image = cv2.imread(str(DATA / "gboriginal.png"), cv2.IMREAD_COLOR)

@@ -1,12 +1,16 @@
-"""``vision-rc detect IMAGE... [--dictionary NAME] [--camera YAML] [--marker-length M]
-[--depth FILE] --json``: ArUco detections per image.
+"""``vision-rc detect IMAGE... [--dictionary NAME] [--camera YAML --marker-length M]
+[--depth FILE] [--json]``: ArUco detections per image.
+
+A line per image and one per marker on stdout; with ``--json`` one JSON object instead
+(``{"images": [{"image", "width", "height", "markers": [...]}]}``).
 
 Each marker: ``id`` and ``corners`` (four [x, y] in detectMarkers order: top-left,
 top-right, bottom-right, bottom-left of the marker as printed). With ``--camera`` and
 ``--marker-length`` also ``camera_T_marker`` (4x4, OpenCV marker frame: centre, x
 right, y up, z out of the face) and ``reprojection_px``; with ``--depth`` (one depth
 image per colour image, registered to it) the pose is fused with the marker plane
-fitted in the depth image. ``--camera`` reads ROS ``camera_info`` YAML or OpenCV
+fitted in the depth image. ``--camera`` and ``--marker-length`` go together (a pose
+needs both). ``--camera`` reads ROS ``camera_info`` YAML or OpenCV
 FileStorage YAML (``camera_matrix``, ``distortion_coefficients``); ``--dictionary`` is a
 predefined name (``DICT_6X6_250``) or a FileStorage dictionary YAML.
 """
@@ -32,7 +36,7 @@ from vision_rc.vision.intrinsics import CameraIntrinsics, load_camera
 from vision_rc.vision.markers import aruco_dictionary
 from vision_rc.vision.pose import marker_pose_candidates, resolve_flip
 
-__all__ = ["detect_image", "load_depth", "main"]
+__all__ = ["detect_image", "format_text", "load_depth", "main"]
 
 
 def load_depth(path: str | Path, scale_m: float | None = None) -> NDArray[np.float32]:
@@ -100,6 +104,27 @@ def detect_image(image: NDArray[Any], detector: MarkerDetector,
     return out
 
 
+def format_text(results: list[dict[str, Any]]) -> str:
+    """The human-readable form of ``{"images": results}``: a line per image, one per
+    marker (its corners; the pose's translation, reprojection and depth fusion if any)."""
+    lines = []
+    for image in results:
+        markers = image["markers"]
+        lines.append(f"{image['image']} ({image['width']}x{image['height']}): "
+                     f"{len(markers)} marker(s)")
+        for m in markers:
+            corners = " ".join(f"({x:.1f}, {y:.1f})" for x, y in m["corners"])
+            text = f"  id {m['id']}: corners {corners}"
+            if "camera_T_marker" in m:
+                t = [row[3] for row in m["camera_T_marker"][:3]]
+                text += (f"; camera_T_marker t = [{t[0]:.4f}, {t[1]:.4f}, {t[2]:.4f}] m, "
+                         f"reprojection {m['reprojection_px']:.3f} px")
+                if m.get("depth_fused"):
+                    text += f", depth fused ({m['depth_points']} points)"
+            lines.append(text)
+    return "\n".join(lines)
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="vision-rc detect", description=describe(__doc__))
     p.add_argument("images", nargs="+", metavar="IMAGE", help="image files (any OpenCV format)")
@@ -116,7 +141,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--refinement", choices=sorted(REFINEMENTS), default="APRILTAG",
                    help="corner refinement (default APRILTAG, the most accurate on renders; "
                         "NONE = OpenCV's default detector parameters)")
-    p.add_argument("--json", action="store_true", help="print JSON (the only output format)")
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object (the detections of every image) instead of text")
     return p
 
 
@@ -126,6 +152,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.marker_length is not None and not args.marker_length > 0:
             raise ConfigError(f"--marker-length must be a positive length in m, got "
                               f"{args.marker_length}")
+        if (args.camera is None) != (args.marker_length is None):
+            given, needed = (("--camera", "--marker-length") if args.marker_length is None
+                             else ("--marker-length", "--camera"))
+            raise ConfigError(f"{given} needs {needed}: a marker pose needs the intrinsics "
+                              "and the marker side; give both, or neither for corners only")
         if args.depth and len(args.depth) != len(args.images):
             raise ConfigError(f"--depth needs one file per image: {len(args.images)} images, "
                               f"{len(args.depth)} depth files")
@@ -156,7 +187,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (VisionRCError, OSError) as exc:
         print(f"vision-rc detect: {exc}", file=sys.stderr)
         return 2
-    print(json.dumps({"images": results}, allow_nan=False))
+    if args.json:
+        print(json.dumps({"images": results}, allow_nan=False))
+    else:
+        print(format_text(results))
     return 0
 
 

@@ -174,7 +174,7 @@ def _numbers(data: dict[str, Any], field: str, where: str,
     return arr
 
 
-def _read_opencv_yaml(path: Path) -> CameraIntrinsics:
+def _read_opencv_yaml(path: Path, image_size: tuple[int, int] | None) -> CameraIntrinsics:
     fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
     try:
         if not fs.isOpened():
@@ -185,9 +185,14 @@ def _read_opencv_yaml(path: Path) -> CameraIntrinsics:
             raise ConfigError(f"{path}: needs camera_matrix as a 3x3 !!opencv-matrix, got "
                               f"{None if k is None else np.asarray(k).shape}")
         width_node, height_node = fs.getNode("image_width"), fs.getNode("image_height")
-        width = int(width_node.real()) if not width_node.empty() else round(float(2 * k[0, 2] + 1))
-        height = (int(height_node.real()) if not height_node.empty()
-                  else round(float(2 * k[1, 2] + 1)))
+        if not width_node.empty() and not height_node.empty():
+            width, height = int(width_node.real()), int(height_node.real())
+        elif image_size is not None:
+            width, height = image_size
+        else:
+            raise ConfigError(f"{path}: no image_width and image_height: the size of the "
+                              "images the camera was calibrated at cannot be told from "
+                              "camera_matrix; add both to the file (in pixels)")
     finally:
         fs.release()
     coeffs = tuple(float(x) for x in np.asarray(dist).ravel()) if dist is not None else ()
@@ -195,11 +200,14 @@ def _read_opencv_yaml(path: Path) -> CameraIntrinsics:
                             float(k[1, 2]), distortion=coeffs or (0.0,) * 5, name=path.stem)
 
 
-def load_camera(path: str | Path) -> CameraIntrinsics:
+def load_camera(path: str | Path, image_size: tuple[int, int] | None = None) -> CameraIntrinsics:
     """Intrinsics from a ROS ``camera_info`` YAML or an OpenCV FileStorage YAML.
 
     The convention is told by the file: OpenCV's starts with ``%YAML`` or holds
-    ``!!opencv-matrix`` nodes; anything else is read as ``camera_info``.
+    ``!!opencv-matrix`` nodes; anything else is read as ``camera_info``. A FileStorage
+    file without ``image_width`` and ``image_height`` is refused (ConfigError) unless
+    ``image_size`` (width, height) says which images it is for; the size is never
+    guessed from the principal point.
     """
     path = Path(path)
     try:
@@ -207,5 +215,5 @@ def load_camera(path: str | Path) -> CameraIntrinsics:
     except OSError as exc:
         raise ConfigError(f"camera file {path}: cannot read it ({exc})") from exc
     if text.lstrip().startswith("%YAML") or "!!opencv-matrix" in text:
-        return _read_opencv_yaml(path)
+        return _read_opencv_yaml(path, image_size)
     return CameraIntrinsics.from_camera_info(path)
