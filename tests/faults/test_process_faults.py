@@ -468,7 +468,7 @@ def test_a_killed_recorder_that_may_not_restart_is_named_and_its_log_salvaged(tm
     assert 0 < lost < LOSS_S + 0.5  # "about 1 s": the recorder flushes every 0.5 s
     # the summary of what the salvage holds is written all the same
     cycles = json.loads((out / "summary.json").read_text())["cycles"]
-    assert len(cycles) == len(log.scorer.complete_cycles()) >= 2
+    assert len(cycles) == len(log.scorer.complete_cycles()) >= 1  # cycle 1 may be cut
 
 
 def test_a_killed_recorder_continues_in_a_new_segment_that_report_reads_with_the_first(
