@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any, Final
 
 from vision_rc.apps.cli import describe
-from vision_rc.apps.logtools import CHUNK_ERRORS, damage_error
+from vision_rc.apps.logtools import CHUNK_ERRORS, damage_error, segment_messages
 from vision_rc.errors import ConfigError, DecodeError
 from vision_rc.wire import messages as msg
 from vision_rc.wire.transport import DEFAULT_ENTRY, TransportConfig, ZenohTransport
@@ -44,36 +44,33 @@ LIVE_CHECK_S: Final = 2.0
 def play(path: Path, transport: Any, *, rate: float = 1.0, topics: Sequence[str] | None = None,
          stop: threading.Event | None = None, commands: bool = False) -> int:
     """Publish the log's messages (those of :data:`COMMAND_TOPICS` only with
-    ``commands``); returns how many went out."""
-    from mcap.reader import make_reader
-
+    ``commands``), every segment of it (a restarted recorder's ``run-1.mcap``, ...:
+    :func:`vision_rc.apps.logtools.segment_messages`); returns how many went out."""
     wanted = None if not topics else {t.lstrip("/") for t in topics}
     left_out = set() if commands else set(COMMAND_TOPICS)
     stop = stop or threading.Event()
     publishers: dict[str, Any] = {}
     sent = 0
-    with open(path, "rb") as f:
-        reader = make_reader(f)
-        first_log: int | None = None
-        t0 = time.monotonic()
-        for _schema, channel, message in reader.iter_messages(log_time_order=True):
-            if stop.is_set():
+    first_log: int | None = None
+    t0 = time.monotonic()
+    for _schema, channel, message in segment_messages(path):  # run.mcap, run-1.mcap, ...
+        if stop.is_set():
+            break
+        name = channel.topic.lstrip("/")
+        if (name not in msg.TOPICS or name in left_out
+                or (wanted is not None and name not in wanted)):
+            continue
+        if first_log is None:
+            first_log = message.log_time
+        if rate > 0:
+            due = t0 + (message.log_time - first_log) / 1e9 / rate
+            delay = due - time.monotonic()
+            if delay > 0 and stop.wait(delay):
                 break
-            name = channel.topic.lstrip("/")
-            if (name not in msg.TOPICS or name in left_out
-                    or (wanted is not None and name not in wanted)):
-                continue
-            if first_log is None:
-                first_log = message.log_time
-            if rate > 0:
-                due = t0 + (message.log_time - first_log) / 1e9 / rate
-                delay = due - time.monotonic()
-                if delay > 0 and stop.wait(delay):
-                    break
-            if name not in publishers:
-                publishers[name] = transport.publisher(name)
-            publishers[name].put(message.data)
-            sent += 1
+        if name not in publishers:
+            publishers[name] = transport.publisher(name)
+        publishers[name].put(message.data)
+        sent += 1
     return sent
 
 
