@@ -230,24 +230,53 @@ def test_a_report_built_with_the_old_fields_only_is_unassessed() -> None:
     assert report.stable
 
 
-@pytest.mark.slow
-def test_the_joint_cell_is_predicted_from_its_learning_cycles() -> None:
+def _repeatable_cell(tmp_path: Path) -> Path:
+    """The default cell with the robot's non-repeatable effects off (``repeatability: null``)."""
+    import re
+
+    from vision_rc.config.cell import DEFAULT_CELL_FILE
+
+    calib = DEFAULT_CELL_FILE.parent
+    truth = (calib / "sim_truth.yaml").read_text()
+    truth, count = re.subn(r"^repeatability:\n(?:[ \t]+.*\n)*", "repeatability: null\n",
+                           truth, flags=re.M)
+    assert count == 1, "sim_truth.yaml has no repeatability table to turn off"
+    (tmp_path / "sim_truth.yaml").write_text(truth)
+    text = re.sub(r'"([a-z_A-Z]+\.yaml)"',
+                  lambda m: '"{}"'.format(
+                      (tmp_path if m.group(1) == "sim_truth.yaml" else calib) / m.group(1)),
+                  DEFAULT_CELL_FILE.read_text())
+    path = tmp_path / "cell.toml"
+    path.write_text(text)
+    return path
+
+
+def _joint_run(config_path: Path | None, kp: float, cycles: int) -> tuple[np.ndarray, ...]:
     from vision_rc.apps.run import run_joint
     from vision_rc.config.cell import DEFAULT_CELL_FILE, load_cell_config
 
-    config = load_cell_config(DEFAULT_CELL_FILE)
-    kp = 0.5  # at Kp = 1 the encoders' floor is reached within five cycles
-    result = run_joint(config, 12, 0, kp=kp)
-    P, Y = result.control_points, result.measured_knots
+    config = load_cell_config(config_path or DEFAULT_CELL_FILE)
+    result = run_joint(config, cycles, 0, kp=kp)
     E = result.knot_errors("measured")
     rms = np.sqrt(np.mean(np.sum(E**2, axis=2), axis=1))
+    return result.control_points, result.measured_knots, rms
+
+
+@pytest.mark.slow
+def test_the_joint_cell_is_predicted_from_its_learning_cycles(tmp_path: Path) -> None:
+    # a robot that repeats itself: the error falls to the encoders' floor over many
+    # cycles, so the asymptotic rate can be observed (at Kp = 1 the floor comes by cycle 5)
+    kp = 0.5
+    P, Y, rms = _joint_run(_repeatable_cell(tmp_path), kp, 12)
     observed = observed_rate(rms, 1e-8, first=4)
-    report = stability_report(P[1:5], Y[1:5], degree=config.degree, r=config.r, kp=kp)
+    report = stability_report(P[1:5], Y[1:5], kp=kp)  # the cell's degree 3, r = 4
     assert report.excitation is Excitation.SUFFICIENT, report.warnings
     assert observed <= report.rate_bound, (observed, report.rate_interval)
     assert abs(report.rate - observed) / observed < 0.2, (report.rate, observed)
     # cycles 0 and 1 alone: a smooth correction, and the report says so
-    with pytest.warns(ExcitationWarning):
-        first = stability_report(P[:2], Y[:2], degree=config.degree, r=config.r, kp=kp)
-    assert first.excitation is not Excitation.SUFFICIENT
-    assert first.warnings
+    with pytest.warns(ExcitationWarning) as caught:
+        first = stability_report(P[:2], Y[:2], kp=kp)
+    assert caught[0].filename == __file__
+    assert first.excitation is Excitation.NARROW
+    assert first.warnings and not first.trustworthy
+
