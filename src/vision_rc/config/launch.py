@@ -32,6 +32,7 @@ from vision_rc.config.validate import (
     read_toml,
     table,
 )
+from vision_rc.core.gain import GainSchedule
 from vision_rc.errors import ConfigError
 from vision_rc.task.path import Task
 from vision_rc.task.schedule import Schedule
@@ -109,6 +110,10 @@ class RcSafety:
     trusted error of that via-point and the control-point change since predict, by more
     than ``gate_position_m`` / ``gate_rotation_rad`` (scaled norm > 1); ``step_persist``
     consecutive aligned jumps are a lasting step, reported and then accepted.
+    ``gain_schedule`` (:class:`vision_rc.core.gain.GainSchedule`): ``"decreasing"`` lowers
+    each via-point's learning gain from 1 to ``1/m`` once its error is noise and raises it
+    again on a lasting change (:class:`vision_rc.core.gain.DecreasingGain`);
+    ``"constant"`` keeps the paper's ``Kp`` on every cycle.
     """
 
     max_deviation_m: float = 0.05
@@ -122,6 +127,7 @@ class RcSafety:
     learned: Path | None = None
     learning: bool = True
     save_learned: Path | None = None
+    gain_schedule: GainSchedule = GainSchedule.DECREASING
 
 
 @dataclass(frozen=True)
@@ -297,7 +303,8 @@ LAUNCH_FIELDS: dict[str, tuple[str, ...]] = {
     "rc": ("degree", "kp", "r", "error_timeout_s", "max_deviation_m", "max_deviation_deg",
            "joint_acceleration_limit", "divergence_patience", "divergence_floor_m",
            "outlier_gate_m",
-           "outlier_gate_deg", "step_persist", "learned", "learning", "save_learned"),
+           "outlier_gate_deg", "step_persist", "learned", "learning", "save_learned",
+           "gain_schedule"),
     "sim": ("mode", "camera_rate_hz", "truth_rate_hz", "camera"),
     "tracker": ("via_tolerance_ms",),  # read by vision_rc.services.tracker.via_tolerance_ns
     "recorder": ("compression",),
@@ -500,7 +507,16 @@ def _safety(rc_t: dict[str, Any], p: Path, where: str) -> RcSafety:
         learned=_path(rc_t, "learned", p, where),
         learning=bool(get_field(rc_t, "learning", (bool,), where, True)),
         save_learned=_path(rc_t, "save_learned", p, where),
+        gain_schedule=_gain_schedule(rc_t, where),
     )
+
+
+def _gain_schedule(rc_t: dict[str, Any], where: str) -> GainSchedule:
+    value = get_field(rc_t, "gain_schedule", (str,), where, str(GainSchedule.DECREASING))
+    if value not in set(GainSchedule):
+        raise ConfigError(f"{where}: gain_schedule {value!r}; expected one of "
+                          f"{', '.join(GainSchedule)}")
+    return GainSchedule(value)
 
 
 def _faults(f_t: dict[str, Any], where: str) -> FaultInjection:

@@ -74,6 +74,7 @@ class ConstantGain:
 
     n: int
     dim: int
+    restarts: int = 0  #: always 0: nothing falls, nothing restarts
 
     def gain(self, via_index: int) -> float:
         return 1.0
@@ -172,7 +173,8 @@ class DecreasingGain:
             raise ShapeError(f"error must have shape ({self.dim},), got {np.shape(error)}")
         check_finite(e, "error")
         sigma = self.noise
-        unit = self.scale if sigma is None else np.maximum(sigma, 1e-300)
+        unit: FloatArray = (np.asarray(self.scale, dtype=float) if sigma is None
+                            else np.maximum(sigma, 1e-300))
         size = float(np.linalg.norm(e / unit)) / math.sqrt(self.dim)
         m = int(self._count[i])
         if m > 0 and sigma is not None:

@@ -5,9 +5,11 @@ Errors from ``tracker/error`` are keyed by ``(cycle, via index)`` and fed to
 measurement (the tracker's ``accepted = False``), one held back by the outlier gate, one
 measured off the path or one that never came is left out, never a zero error: its term
 is filled from the prediction of the trusted ones (or interpolated once the next trusted
-one is in). Bad input (does not decode, wrong stamp, repeated, out of range, late) is
-refused and counted by reason. What became of each cycle's errors is its
-:class:`~vision_rc.services.rc.state.CycleStats`.
+one is in). Each error (and fill) is scaled by its via-point's learning gain
+(:mod:`vision_rc.core.gain`, ``[rc] gain_schedule``) before the learning law; a lasting
+step the outlier gate confirms raises the gain back to 1. Bad input (does not decode,
+wrong stamp, repeated, out of range, late) is refused and counted by reason. What became
+of each cycle's errors is its :class:`~vision_rc.services.rc.state.CycleStats`.
 """
 
 from __future__ import annotations
@@ -84,6 +86,7 @@ class ErrorIntake(RcState):
                     "fixture moved?); accepted as the new level")
             log.warning("%s", text)
             self.report.event(text)
+            self.gain.restart()  # learn the new level at full gain again
         if verdict == Verdict.HELD:
             self.resolved.add(s)
             stats.held += 1
@@ -98,8 +101,15 @@ class ErrorIntake(RcState):
             stats.ignored += 1
             self.report.add(ReportList.IGNORED, key)
             return
+        restarts = self.gain.restarts
+        k = self.gain.observe(e.cycle, e.via_index, e.error)
+        if self.gain.restarts != restarts:
+            text = (f"the via-point errors changed from (cycle {e.cycle}, via {e.via_index}) "
+                    "on: learning gain back to 1")
+            log.warning("%s", text)
+            self.report.event(text)
         try:
-            self.rc.observe(e.cycle, e.via_index, e.error)
+            self.rc.observe(e.cycle, e.via_index, k * e.error)
         except ValueError as exc:
             self._refuse("core", str(exc))
             self.resolved.add(s)
@@ -149,7 +159,7 @@ class ErrorIntake(RcState):
     def _observe_fill(self, s: int, estimate: FloatArray) -> None:
         cycle, via = divmod(s, self.n)
         try:
-            self.rc.observe(cycle, via, estimate)
+            self.rc.observe(cycle, via, self.gain.gain(via) * estimate)
         except ValueError as exc:
             log.info("(cycle %d, via %d) not filled: %s", cycle, via, exc)
             return

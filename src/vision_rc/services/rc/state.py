@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 from vision_rc.config.launch import LaunchFile, RcSafety
 from vision_rc.core import BSplineGenerator, BSplineRC, DeviationLimit, DivergenceGuard, StepEvent
 from vision_rc.core.bspline import fir_coefficients
+from vision_rc.core.gain import gain_schedule
 from vision_rc.services.rc.gate import OutlierGate
 from vision_rc.services.rc.limits import SetpointLimits
 from vision_rc.transforms import invert
@@ -143,6 +144,9 @@ class RcState:
         self.guard = DivergenceGuard(patience=safety.divergence_patience)
         self.gate = OutlierGate(safety.gate_position_m, safety.gate_rotation_rad,
                                 safety.step_persist)
+        #: the per-via-point learning gain (``[rc] gain_schedule``): each error is scaled
+        #: by it before the learning law, a diagonal per-via-point ``Kp``
+        self.gain = gain_schedule(safety.gain_schedule, self.n, 6, self.gate.scale)
         #: latched (a fault's health): the robot holds q_safe from then on
         self.fault: Health | None = None
         self.q_sent: FloatArray | None = None  # the last setpoints sent (>= 2 samples)
