@@ -17,6 +17,9 @@ from vision_rc.errors import ConfigError
 
 __all__ = ["check_claims", "format_table", "main"]
 
+#: ``--json`` without a path: the JSON object goes to stdout
+STDOUT = Path("-")
+
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
@@ -26,7 +29,9 @@ def _parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="bench", required=True)
     servo = sub.add_parser("servo", help="the section III-C comparison")
-    servo.add_argument("--json", type=Path, help="write the results as JSON here")
+    servo.add_argument("--json", type=Path, nargs="?", const=STDOUT, metavar="PATH",
+                       help="the results as JSON: alone, one JSON object on stdout (the "
+                            "table goes to stderr); with PATH, written there")
     servo.add_argument("--plot", type=Path, help="write a PNG like Figs. 13-14 here")
     servo.add_argument("--iterations", type=int, default=100,
                        help="learning iterations after iteration 0 (default 100)")
@@ -34,8 +39,11 @@ def _parser() -> argparse.ArgumentParser:
     servo.add_argument("--repeats", type=int, default=3,
                        help="timed runs per controller, interleaved; the minimum is "
                             "reported (default 3)")
-    servo.add_argument("--pso-nodes", type=int, default=PSOParameters.nodes)
-    servo.add_argument("--pso-particles", type=int, default=PSOParameters.particles)
+    servo.add_argument("--pso-nodes", type=int, default=PSOParameters.nodes,
+                       help=f"PSO compensator: spline nodes per cycle (default "
+                            f"{PSOParameters.nodes})")
+    servo.add_argument("--pso-particles", type=int, default=PSOParameters.particles,
+                       help=f"PSO compensator: swarm size (default {PSOParameters.particles})")
     servo.add_argument("--pso-evaporation", type=float, default=PSOParameters.base_evaporation,
                        help="base evaporation rate per cycle")
     servo.add_argument("--seam", choices=("continuous", "cycle"), default="continuous",
@@ -135,40 +143,43 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"vision-rc bench servo: {exc}", file=sys.stderr)
         return 2
+    out = sys.stderr if args.json == STDOUT else sys.stdout
     sc = result.scenario
     d = result.plugin_design
     print(f"servo: {sc.drive.motor.name}, Ts = {sc.Ts * 1e3:g} ms, T = {sc.T * 1e3:g} ms "
-          f"(N = {sc.N}), n = {sc.n}, Ttot = {sc.Ttot:g} s, {args.iterations} iterations")
+          f"(N = {sc.N}), n = {sc.n}, Ttot = {sc.Ttot:g} s, {args.iterations} iterations", file=out)
     print(f"times: minimum of {args.repeats} interleaved runs per controller "
-          "(errors identical in every run)")
-    print(f"B-spline RC: core BSplineRC, r = 4, seam = {result.seam!r}; kp = 0.5 and 1")
+          "(errors identical in every run)", file=out)
+    print(f"B-spline RC: core BSplineRC, r = 4, seam = {result.seam!r}; kp = 0.5 and 1", file=out)
     print(f"plug-in RC: k_r = {d.gain:g}, lead = {d.lead} samples, Q = {len(d.q_taps)}-tap "
           f"zero-phase FIR, cutoff {d.q_cutoff_hz:.0f} Hz, max|Q(1 - k_r z^L G)| = "
-          f"{d.stability:.3f}")
+          f"{d.stability:.3f}", file=out)
     for name in ("bspline_rc", "bspline_rc_kp1"):
         s = result.bspline_stability.get(name, {})
         if s:
             print(f"{name}: measured kp_max = {s['kp_max']:.2f}, contraction = "
-                  f"{s['contraction']:.3f} (core stability_report, first cycles)")
-    print()
-    print(format_table(result))
-    print()
+                  f"{s['contraction']:.3f} (core stability_report, first cycles)", file=out)
+    print(file=out)
+    print(format_table(result), file=out)
+    print(file=out)
     for text, ok, numbers in check_claims(result):
-        print(f"[{'yes' if ok else 'NO '}] {text}: {numbers}")
+        print(f"[{'yes' if ok else 'NO '}] {text}: {numbers}", file=out)
     for name in CONTROLLERS:
         run = result.runs[name]
         print(f"{name}: peak current {run.peak_current:.2f} A (continuous "
               f"{sc.drive.motor.max_continuous_current:g} A, stall "
               f"{sc.drive.motor.stall_current:g} A), peak voltage {run.peak_voltage:.1f} V "
-              f"(nominal {sc.drive.motor.nominal_voltage:g} V)")
-    if args.json is not None:
+              f"(nominal {sc.drive.motor.nominal_voltage:g} V)", file=out)
+    if args.json == STDOUT:
+        print(json.dumps(result.to_json()), flush=True)
+    elif args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(result.to_json(), indent=1))
-        print(f"wrote {args.json}")
+        print(f"wrote {args.json}", file=out)
     if args.plot is not None:
         from vision_rc.compare.plot import plot_bench
 
-        print(f"wrote {plot_bench(result, args.plot)}")
+        print(f"wrote {plot_bench(result, args.plot)}", file=out)
     return 0
 
 

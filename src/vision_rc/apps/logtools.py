@@ -42,7 +42,7 @@ from vision_rc.errors import DecodeError
 
 __all__ = ["CHUNK_ERRORS", "LogCheck", "RecoverStats", "check_log", "crashed_name",
            "damage_error", "main", "merge", "recover", "segment_messages", "segment_name",
-           "segments"]
+           "segments", "source_compression"]
 
 #: what a damaged chunk raises while it is decompressed and split into records (lz4
 #: raises RuntimeError, zstandard its own ZstdError)
@@ -171,8 +171,29 @@ class RecoverStats:
     stopped: str
 
 
+#: a chunk record's compression field -> the writer's
+_COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
+                "": CompressionType.NONE}
+
+
+def source_compression(src: Path) -> CompressionType:
+    """The compression of ``src``'s first readable chunk (ZSTD, the recorder's default,
+    when it has none or its first chunk is unreadable)."""
+    try:
+        with open(src, "rb") as fin:
+            reader = StreamReader(fin, emit_chunks=True, validate_crcs=False,
+                                  record_size_limit=1 << 31)
+            for record in reader.records:
+                if isinstance(record, Chunk):
+                    return _COMPRESSION.get(record.compression, CompressionType.ZSTD)
+    except (McapError, struct.error, ValueError, EOFError, OSError):
+        pass
+    return CompressionType.ZSTD
+
+
 def recover(src: Path, dst: Path) -> RecoverStats:
-    """Copy what is whole from ``src`` into a finished MCAP ``dst``."""
+    """Copy what is whole from ``src`` into a finished MCAP ``dst``, compressed as
+    ``src``'s chunks are (:func:`source_compression`)."""
     schemas: dict[int, int] = {}
     channels: dict[int, int] = {}
     pending_channels: dict[int, Channel] = {}
@@ -183,7 +204,7 @@ def recover(src: Path, dst: Path) -> RecoverStats:
     size = Path(src).stat().st_size
     offset = MAGIC_SIZE
     with open(src, "rb") as fin, open(dst, "wb") as fout:
-        writer = Writer(fout, compression=CompressionType.LZ4, enable_crcs=True,
+        writer = Writer(fout, compression=source_compression(src), enable_crcs=True,
                         enable_data_crcs=True)
         writer.start(profile="vision_rc", library="vision_rc log recover")
 

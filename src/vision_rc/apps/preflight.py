@@ -43,6 +43,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from vision_rc.apps.cli import describe
 from vision_rc.config.calib import load_transform
 from vision_rc.config.cell import CellConfig, load_cell_config, validate_cell_config
 from vision_rc.config.stability import check_kp, load_stability_report
@@ -187,7 +188,7 @@ def main_check(argv: Sequence[str] | None = None) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m vision_rc.apps.preflight",
-                                     description=__doc__.split("\n\n")[0] if __doc__ else None)
+                                     description=describe(__doc__))
     parser.add_argument("files", nargs="+", type=Path,
                         help="cell files (calib/cell.toml) or launch files (services/cell.toml)")
     parser.add_argument("--truth", action="store_true", help="also check the sim truth file")

@@ -75,12 +75,10 @@ class Scorer:
             self.true.get(cycle + 1, {})) == self.n
 
     def complete_cycles(self) -> list[int]:
-        out = []
-        c = 0
-        while self.complete(c):
-            out.append(c)
-            c += 1
-        return out
+        """The complete cycles in order. One the log holds only part of (its truth lost
+        while a restarted recorder was starting) is left out, and the ones after it are
+        still listed."""
+        return [c for c in range(max(self.true, default=-1) + 1) if self.complete(c)]
 
     def cycle(self, c: int) -> dict[str, Any]:
         meas = self.measured.get(c, {})
@@ -379,7 +377,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--summary", type=Path, help="summary.json path (default OUT/summary.json)")
     parser.add_argument("--cycles", type=int, help="only the first K complete cycles")
     parser.add_argument("--no-plot", action="store_true", help="summary.json only")
+    parser.add_argument("--json", action="store_true",
+                        help="also print the summary to stdout as one JSON object (the table "
+                             "goes to stderr)")
     args = parser.parse_args(list(argv) if argv is not None else None)
+    shown = sys.stderr if args.json else sys.stdout
     try:
         run = read_run(args.mcap)
     except DecodeError as exc:
@@ -392,15 +394,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     path.write_text(json.dumps(result, indent=1) + "\n")
     if not args.no_plot:
         write_report(run, out / "report.png", args.cycles)
-    print(table(result))
+    print(table(result), file=shown)
     if len(run.segments) > 1:
         print(f"read {len(run.segments)} segments: "
-              f"{', '.join(seg.name for seg in run.segments)}")
+              f"{', '.join(seg.name for seg in run.segments)}", file=shown)
     speed = run.speed()
     if speed is not None:
         print(f"{speed[0]:.1f} s of cell time in {speed[1]:.1f} s of wall time: "
-              f"{speed[0] / speed[1]:.2f}x real time")
-    print(f"wrote {path}" + ("" if args.no_plot else f" and {out / 'report.png'}"))
+              f"{speed[0] / speed[1]:.2f}x real time", file=shown)
+    print(f"wrote {path}" + ("" if args.no_plot else f" and {out / 'report.png'}"), file=shown)
+    if args.json:
+        print(json.dumps(result), flush=True)
     return 0
 
 

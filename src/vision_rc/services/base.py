@@ -24,6 +24,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from vision_rc.apps.cli import describe
 from vision_rc.config.launch import (
     CONSUMERS,
     DEFAULT_LAUNCH_FILE,
@@ -53,7 +54,7 @@ def configure_logging(level: str = "INFO", name: str = "vision_rc") -> None:
 
 def base_parser(service: str, description: str) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog=f"vision-rc service {service}",
-                                     description=description)
+                                     description=describe(description))
     parser.add_argument("--launch-file", type=Path, default=DEFAULT_LAUNCH_FILE,
                         help="launch file naming the cell and its config "
                              "(default: services/cell.toml)")
