@@ -511,7 +511,17 @@ def test_a_killed_recorder_continues_in_a_new_segment_that_report_reads_with_the
     assert "read 2 segments: run.mcap, run-1.mcap" in proc.stdout
     again = json.loads((tmp_path / "report" / "summary.json").read_text())
     assert again == json.loads((out / "summary.json").read_text())
-    assert [c["cycle"] for c in again["cycles"]] == list(range(8))
+    # every cycle the two segments hold whole: all but those the crash's hole cut
+    listed = [c["cycle"] for c in again["cycles"]]
+    truth = messages(out / "run.mcap", m.TRUTH_ERROR)[m.TRUTH_ERROR] + messages(
+        out / "run-1.mcap", m.TRUTH_ERROR)[m.TRUTH_ERROR]
+    cut = {c for c in range(8) if sum(1 for _, e in truth if e.cycle == c) < 12}
+    before = max(e.cycle for t, e in truth if t / 1e9 <= gap_start)
+    after = min(e.cycle for t, e in truth if t / 1e9 >= gap_start + gap)
+    print(f"[faults] recorder SIGKILL + restart: cycles in the summary {listed}; cut by the "
+          f"hole {sorted(cut)}")
+    assert listed == [c for c in range(8) if c not in cut]
+    assert cut <= set(range(before, after + 1))  # only the cycles the hole ran through
     alone = read_run(out / "run-1.mcap")  # a segment is a whole log on its own too
     assert alone.meta["n"] == 12 and alone.topics.get(m.TRUTH_ERROR, 0) > 0
 

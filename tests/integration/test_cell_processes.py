@@ -122,7 +122,10 @@ def test_a_dead_required_service_stops_the_rest_and_is_named(tmp_path):
     proc = run_watched(["launch", str(launch_file), "--entry", "tcp/127.0.0.1:17804", "--out",
                         str(tmp_path / "run"), "--quiet"], tmp_path / "run")
     assert proc.returncode == 1
-    assert "required service 'tracker' exited with code 2" in proc.stderr
+    # restartable by default: restarted 3 times, then the set stops with the reason
+    assert "tracker exited with 2; restarting it (3/3)" in proc.stderr
+    assert ("required service 'tracker' exited with code 2 (crashed 4 times within 60 s"
+            in proc.stderr)
     assert "--no-such-option" in proc.stderr  # its last log lines
 
 
