@@ -60,7 +60,7 @@ class Cell:
     def broken(self, fault: str, *args: str) -> subprocess.Popen[bytes]:
         return self.start(str(HERE / "broken_adapters.py"), fault, *args)
 
-    def check(self, *args: str, secret: Path | None | bool = True) -> dict[str, Any]:
+    def check(self, *args: str, secret: Path | bool | None = True) -> dict[str, Any]:
         """The check's JSON, with ``rows`` by check name and the exit code; signed with
         the cell's secret (``secret``: another file; False: unsigned)."""
         path = self.secret_file if secret is True else secret or None

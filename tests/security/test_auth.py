@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from vision_rc.adapters.contract import Refusal
-from vision_rc.errors import ConfigError
+from vision_rc.errors import ConfigError, DecodeError
 from vision_rc.wire import messages as m
 from vision_rc.wire.auth import (
     SECRET_ENV,
@@ -57,7 +57,7 @@ def test_a_signed_chunk_with_one_byte_changed_is_refused(where):
     payload[where] ^= 0x01
     try:
         decoded = m.SetpointChunk.decode(bytes(payload))
-    except Exception:  # noqa: BLE001 -- a byte that breaks the encoding: refused as decode
+    except DecodeError:  # a byte that breaks the encoding: refused as decode, before auth
         return
     assert ChunkVerifier(SECRET).check(bytes(payload), decoded) is not None
 

@@ -29,8 +29,8 @@ def test_every_chunk_put_and_every_resend_verifies_in_order(launch):
     payloads: list[bytes] = []
     probe.subscribe(m.ROBOT_SETPOINTS, callback=payloads.append)
     status = probe.publisher(m.SIM_STATUS)
-    status.put(m.SimStatus(0, 0, 10**6).encode())
     loop = RcLoop(launch, bus.transport(), threading.Event(), secret=secret)
+    status.put(m.SimStatus(0, 0, 10**6).encode())  # the sim is far ahead: the rc may run
     assert loop.open()
     loop.begin()
     assert loop.step()
@@ -56,8 +56,9 @@ def test_without_a_secret_the_rc_puts_unsigned_chunks(launch):
     probe = bus.transport()
     payloads: list[bytes] = []
     probe.subscribe(m.ROBOT_SETPOINTS, callback=payloads.append)
-    probe.publisher(m.SIM_STATUS).put(m.SimStatus(0, 0, 10**6).encode())
+    status = probe.publisher(m.SIM_STATUS)
     loop = RcLoop(launch, bus.transport(), threading.Event())
+    status.put(m.SimStatus(0, 0, 10**6).encode())
     assert loop.open()
     loop.begin()
     assert payloads and all(m.SetpointChunk.decode(p).tag == b"" for p in payloads)
