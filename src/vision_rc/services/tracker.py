@@ -170,7 +170,7 @@ class FramePairer:
         self._route(decided)
 
     def flush(self) -> None:
-        """Hand on a frame the selector holds (the camera has gone quiet)."""
+        """Hand on a frame the selector holds (the stream has ended: an offline replay)."""
         if isinstance(self._selector, ViaFrameSelector):
             with self._lock:
                 decided = self._selector.flush()
@@ -336,8 +336,9 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event) -> int:
             busy += time.perf_counter() - t0
             frames += 1
             continue
-        if not pairer.wake.wait(0.2):
-            pairer.flush()  # the camera went quiet: a held via-point frame is the nearest
+        # no flush on a quiet spell: a frame held for being early waits for the next
+        # frame's stamp, not the wall clock (the sim's lockstep runs stay repeatable)
+        pairer.wake.wait(0.2)
         pairer.wake.clear()
     if service.injected:
         log.info("fault injection: %d outliers injected %s", len(service.injected),

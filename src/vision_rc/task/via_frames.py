@@ -17,7 +17,9 @@ can be handed on as soon as it is known to be the nearest; with the default tole
 :class:`ViaFrameSelector` decides on a stream of stamps, in arrival order: a frame on or
 after its via-point's instant is the nearest at once (every later frame is farther); a
 frame before it is held until the next frame shows whether that one is nearer.
-:meth:`ViaFrameSelector.flush` hands on a held frame when the stream stops. The default
+Only stamps decide, never the wall clock, so a run in lockstep is repeatable: the sim's
+frame on the instant always supersedes an earlier one that was held.
+:meth:`ViaFrameSelector.flush` hands on a held frame when a stream ends. The default
 tolerance is half the camera's frame period, measured from the frames' own stamps
 (:class:`FramePeriod`), so the tracker needs to be told nothing about the camera; until
 a period is known only frames exactly on an instant count.
