@@ -153,3 +153,19 @@ def test_the_measured_tolerance_is_capped_and_a_configured_one_checked_at_half_a
     assert ViaFrameSelector(S, 50 * MS).tolerance_ns == 50 * MS
     with pytest.raises(ConfigError, match="at most half the knot span"):
         ViaFrameSelector(S, 50 * MS + 1)
+
+
+def test_the_sims_stream_takes_exactly_its_frames_on_the_instants():
+    """The sim at 30 Hz: frames every 33 samples plus one on every via-point instant, some
+    1-16 ms before an instant (held, then superseded): the via-point frames are exactly
+    those on the instants, so a sim run's errors are those of before."""
+    via_samples = {S.via_sample(c, v) for c in range(2) for v in range(S.n)}
+    end = S.via_sample(2, 0)
+    samples = sorted(set(range(0, end, 33)) | via_samples)
+    decided = _run(ViaFrameSelector(S), [k * S.Ts_ns for k in samples])
+    taken = {stamp // S.Ts_ns: match for stamp, match in decided if match is not None}
+    assert set(taken) == via_samples
+    assert all(match.exact for match in taken.values())
+    early = [k for k in samples if k not in via_samples
+             and S.nearest_via(k * S.Ts_ns, 16 * MS) is not None]
+    assert early  # the stream did offer early candidates
