@@ -8,8 +8,9 @@ the core's `BSplineGenerator` into the plant; `stability_report` is fed the firs
 at Kp = 1 and asked for several Kp; then each Kp runs many cycles and the observed
 asymptotic rate is the geometric fit of the knot-error rms over the later cycles, before
 the noise floor. `--joint` adds the simulated cell (`vision-rc run --space joint`, about a
-minute): at Kp = 0.5, identified from its learning cycles 1-4, observed over the later
-cycles of the same run. Prints one row per plant and Kp: the per-bin sup (`contraction`,
+minute per run): at Kp = 0.5, its robot repeatable (`repeatability: null`) and as
+configured, identified from its learning cycles 1-4, observed over the later cycles of
+the same run, before the floor. Prints one row per plant and Kp: the per-bin sup (`contraction`,
 eq. 22), the predicted rate with its 95 % interval, the observed rate, and the
 excitation verdict.
 """
@@ -17,8 +18,11 @@ excitation verdict.
 from __future__ import annotations
 
 import argparse
+import re
+import tempfile
 import warnings
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -117,32 +121,52 @@ def plant_rows(plant: Plant, fit_cycles: int = 3, cycles: int = 60) -> list[dict
     return rows
 
 
-def joint_rows(kps: tuple[float, ...] = (0.5,), cycles: int = 14) -> list[dict[str, Any]]:
-    # (at Kp = 1 the encoders' quantisation floor is reached within five cycles: too
-    # few to fit an observed rate)
+def repeatable_cell(folder: Path) -> Path:
+    """The default cell with the robot's non-repeatable effects off (``repeatability: null``)."""
+    from vision_rc.config.cell import DEFAULT_CELL_FILE
+
+    calib = DEFAULT_CELL_FILE.parent
+    truth = re.sub(r"^repeatability:\n(?:[ \t]+.*\n)*", "repeatability: null\n",
+                   (calib / "sim_truth.yaml").read_text(), flags=re.M)
+    (folder / "sim_truth.yaml").write_text(truth)
+    text = re.sub(r'"([a-z_A-Z]+\.yaml)"', lambda m: '"{}"'.format(
+        (folder if m.group(1) == "sim_truth.yaml" else calib) / m.group(1)),
+        DEFAULT_CELL_FILE.read_text())
+    (folder / "cell.toml").write_text(text)
+    return folder / "cell.toml"
+
+
+def joint_rows(kp: float = 0.5, cycles: int = 14) -> list[dict[str, Any]]:
+    """The cell at ``kp`` (at Kp = 1 the floor comes within five cycles: too few to fit),
+    its robot repeatable and as configured (not perfectly repeatable, issue 14 section 2)."""
     from vision_rc.apps.run import run_joint
     from vision_rc.config.cell import DEFAULT_CELL_FILE, load_cell_config
 
-    config = load_cell_config(DEFAULT_CELL_FILE)
     rows = []
-    for kp in kps:
-        result = run_joint(config, cycles, 0, kp=kp)
-        P, Y = result.control_points, result.measured_knots
-        E = result.knot_errors("measured")
-        rms = np.sqrt(np.mean(np.sum(E**2, axis=2), axis=1))
-        report = stability_report(P[1:5], Y[1:5], degree=config.degree, r=config.r, kp=kp,
-                                  warn=False)
-        floor = float(np.median(rms[-3:]))  # encoder quantisation
-        observed, a, b = observed_rate(rms, floor, first=4)
-        rows.append({"plant": "joint cell", "kp": kp, "fit": f"1-4 @{kp:g}",
-                     "contraction": report.contraction, "kp_max": report.kp_max,
-                     "rate": report.rate, "interval": report.rate_interval,
-                     "observed": observed, "window": (a, b),
-                     "excitation": report.excitation.value})
-        first = stability_report(P[:2], Y[:2], degree=config.degree, r=config.r, kp=kp,
-                                 warn=False)
-        print(f"joint cell kp={kp:g}, cycles 0-1 only: excitation {first.excitation.value}; "
-              + " ".join(first.warnings))
+    with tempfile.TemporaryDirectory() as tmp:
+        for label, path in (("joint repeatable", repeatable_cell(Path(tmp))),
+                            ("joint default", DEFAULT_CELL_FILE)):
+            config = load_cell_config(path)
+            result = run_joint(config, cycles, 0, kp=kp)
+            P, Y = result.control_points, result.measured_knots
+            E = result.knot_errors("measured")
+            rms = np.sqrt(np.mean(np.sum(E**2, axis=2), axis=1))
+            report = stability_report(P[1:5], Y[1:5], degree=config.degree, r=config.r,
+                                      kp=kp, warn=False)
+            # the floor (encoder quantisation, the robot's repeatability) once the error
+            # stops falling; the fit keeps to the cycles above three times it
+            falling = bool(np.all(np.diff(rms[-4:]) < 0))
+            floor = 0.0 if falling else 0.3 * float(np.median(rms[-4:]))
+            observed, a, b = observed_rate(rms, floor, first=1)
+            rows.append({"plant": label, "kp": kp, "fit": f"1-4 @{kp:g}",
+                         "contraction": report.contraction, "kp_max": report.kp_max,
+                         "rate": report.rate, "interval": report.rate_interval,
+                         "observed": observed, "window": (a, b),
+                         "excitation": report.excitation.value})
+            first = stability_report(P[:2], Y[:2], degree=config.degree, r=config.r, kp=kp,
+                                     warn=False)
+            print(f"{label}: rms per cycle {np.array2string(rms, precision=2)}; cycles 0-1 "
+                  f"only: excitation {first.excitation.value}; " + " ".join(first.warnings))
     return rows
 
 
