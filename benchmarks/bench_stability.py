@@ -165,7 +165,8 @@ def joint_rows(kp: float = 0.5, cycles: int = 14) -> list[dict[str, Any]]:
                          "excitation": report.excitation.value})
             first = stability_report(P[:2], Y[:2], degree=config.degree, r=config.r, kp=kp,
                                      warn=False)
-            print(f"{label}: rms per cycle {np.array2string(rms, precision=2)}; cycles 0-1 "
+            print(f"{label}: knot rms per cycle, rad: "
+                  f"{' '.join(f'{v:.2e}' for v in rms)}; cycles 0-1 "
                   f"only: excitation {first.excitation.value}; " + " ".join(first.warnings))
     return rows
 
