@@ -223,11 +223,53 @@ def _descendants(pid: int) -> list[int]:
     return out
 
 
+class SimKnots:
+    """The sim's knot as ``sim/status`` reports it live, from a peer of the test's own."""
+
+    def __init__(self, entry: str) -> None:
+        from vision_rc.wire.transport import TransportConfig, ZenohTransport
+
+        self.knot = -1
+        self._transport = ZenohTransport(TransportConfig(entry=entry))
+        self._transport.__enter__()
+        self._sub = self._transport.subscribe(m.SIM_STATUS)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._read, daemon=True)
+        self._thread.start()
+
+    def _read(self) -> None:
+        while not self._stop.is_set():
+            payload = self._sub.recv(timeout=0.2)
+            if payload is not None:
+                self.knot = max(self.knot, m.SimStatus.decode(payload).knot)
+
+    def wait_advance(self, knots: int, stall_s: float = STALL_S) -> None:
+        """Wait until the sim is ``knots`` further than now, however slowly it goes;
+        fails after ``stall_s`` without a new knot."""
+        start = last = self.knot
+        since = time.monotonic()
+        while self.knot < start + knots or start < 0:
+            if self.knot != last:
+                last, since = self.knot, time.monotonic()
+                start = self.knot if start < 0 else start
+            if time.monotonic() - since > stall_s:
+                raise AssertionError(f"the sim stayed at knot {self.knot} for {stall_s:.0f} s")
+            time.sleep(0.05)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(5)
+        self._transport.__exit__(None, None, None)
+
+
 @pytest.fixture
 def launched() -> Iterator[list[LaunchRun]]:
-    runs: list[LaunchRun] = []
+    runs: list = []  # LaunchRun (and SimKnots: anything with close())
     yield runs
-    for run in runs:
+    for run in reversed(runs):
+        if not isinstance(run, LaunchRun):
+            run.close()
+            continue
         for pid in _descendants(run.proc.pid):  # a service left SIGSTOPped by a failure
             with contextlib.suppress(OSError):
                 os.kill(pid, signal.SIGCONT)
@@ -261,6 +303,8 @@ def test_tracker_stopped_then_killed_learning_freezes_and_resumes(tmp_path, laun
     launched.append(run)
     rc_log = out / "logs" / "rc.log"
     run.wait_cycle(1, STALL_S)  # the cell is learning
+    knots = SimKnots("tcp/127.0.0.1:17871")
+    launched.append(knots)
 
     # SIGSTOP: the process lives, its zenoh session goes silent; the 1 s lease runs out
     t_stop = time.time()
@@ -268,7 +312,7 @@ def test_tracker_stopped_then_killed_learning_freezes_and_resumes(tmp_path, laun
     t_launch = run.wait_text("vision-rc launch: tracker lost (liveliness token gone; its "
                              "process is still running", 30, after=t_stop)
     t_rc = wait_for_log(rc_log, "tracker lost: learning frozen", t_stop, 30)
-    time.sleep(2.0)  # the robot keeps going meanwhile
+    knots.wait_advance(12 + 1)  # the robot keeps going meanwhile: a whole cycle of knots
     t_cont = time.time()
     os.kill(run.pid("tracker"), signal.SIGCONT)
     t_back = run.wait_text("vision-rc launch: tracker back after", 30, after=t_cont)
