@@ -92,10 +92,13 @@ class SetpointStream(SafetyLayer):
         sample_blocks = [self.gen.push(p) for p in points]
         flange0 = self._poses(sample_blocks[0][:1])[0]
         try:
-            q_start = solve_ik(self.robot, flange0, self.home)
+            q_start = solve_ik(self.robot, flange0, self.home, posture=self.home)
         except UnreachableError as exc:
             raise ConfigError(f"the start of the path is unreachable from home: {exc}") from exc
-        self.ik = StreamingIK(self.robot, q_start, self.Ts)
+        # a 7-joint arm's null space (6-joint arms have none): the start is solved near
+        # home, the stream is pulled toward that start (no pull at the first sample, so no
+        # null-space transient), not toward the joints' mid-range (cellsetup.streaming)
+        self.ik = StreamingIK(self.robot, q_start, self.Ts, posture=q_start)
         self.q_last = q_start.copy()
         path_chunks = []
         for samples in sample_blocks:
