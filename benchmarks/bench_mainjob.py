@@ -14,10 +14,10 @@ machine shared with other jobs loads both sides alike: compare the ratios. Setti
 * ``old-code`` (with ``--old-src DIR``): the code under ``DIR`` (e.g. a ``git worktree`` of an
   older commit, its ``src``; put first on ``PYTHONPATH``) at its own launch file's settings.
 
-Printed per run: wall time, the cell time it covered, the sim's own timing line (physics,
-render, encode+publish, truth), the tracker's, the rc's and the recorder's, and whether
-its summary.json equals the first run's of the same setting (lockstep: it must). Then a
-table of the medians.
+Printed per run: wall time, the sim's own timing line (physics, render, encode+publish,
+truth), the tracker's, the rc's and the recorder's, and whether its summary.json equals the
+first run's of the same setting (a digest: the table's numbers themselves are in each run
+folder's summary.json). Then a table of the medians.
 """
 
 from __future__ import annotations
@@ -99,10 +99,8 @@ def main() -> int:
             digest = _digest(out / "summary.json")
             same = first_digest.setdefault(name, digest) == digest
             walls[name].append(wall)
-            cell_time = re.findall(r"([\d.]+) s of cell time", (out / "launch.out").read_text())
-            print(f"{name:9s} run {rep}: {wall:6.1f} s wall, exit {rc}, cell time "
-                  f"{cell_time[-1] if cell_time else '?'} s, summary {digest}"
-                  f"{'' if same else ' (DIFFERS from run 0)'}", flush=True)
+            print(f"{name:9s} run {rep}: {wall:6.1f} s wall, exit {rc}, summary {digest}"
+                  f"{'' if same else ' (differs from run 0)'}", flush=True)
             for service, line in _timings(out).items():
                 print(f"    {service:8s} {line}", flush=True)
     print("\n| setting | runs | median wall (s) | min | max |")
