@@ -9,12 +9,14 @@ Runs ``vision-rc launch`` twice in one session on the short cell of
 (``stress-ng --cpu N`` if it is installed, else Python loops) for exactly the run's
 duration. For each run it reads the MCAP and prints one table row:
 
-- ``underruns``: the sim's underrun count at the end (``sim/status``; samples the robot
-  held its last setpoint) and the underrun episodes (ok -> underrun transitions);
-- ``worst lateness``: the worst setpoint lateness, ms -- the arrival of each
-  ``robot/setpoints`` chunk (recorder log time, same host) against the wall-clock instant
-  its first sample was due at the sim (the sim's clock from ``sim/status``: sample ``s``
-  due at ``t0 + s Ts``, ``t0`` the earliest status offset); negative: ahead of need;
+- ``underruns``: the sim's underrun count (``sim/status``; samples the robot held its
+  last setpoint) and the underrun episodes (ok -> underrun transitions), up to the rc's
+  last chunk;
+- ``worst lateness``: the worst setpoint lateness, ms -- for each ``robot/setpoints``
+  chunk, how far the sim had already gone past the chunk's first sample when the chunk
+  arrived (the sim's sample at the chunk's recorder log time, interpolated from the
+  ``sim/status`` log times; same host), times Ts; negative: ahead of need (the lead);
+  only while the rc streams (launch stops the rc first, and the sim then holds);
 - ``refused``: chunks the sim refused, by reason (``repeated_or_late`` is a resend or a
   chunk wholly in the past: dropped, harmless; any other reason would be a limit);
 - ``limits``: whether every setpoint and every joint state is within the URDF position
@@ -124,7 +126,6 @@ def analyse(out: Path, label: str, code: int, wall_s: float, load: float) -> Loa
     from vision_rc.wire import messages as m
 
     cfg = load_launch_file(out.parent / "cell.toml").cell_config
-    Ts_ns = round(cfg.Ts * 1e9)
     statuses: list[tuple[int, m.SimStatus]] = []
     chunks: list[tuple[int, m.SetpointChunk]] = []
     joints: list[np.ndarray] = []
@@ -136,8 +137,15 @@ def analyse(out: Path, label: str, code: int, wall_s: float, load: float) -> Loa
             chunks.append((message.log_time, m.decode(name, message.data)))
         elif name == m.ROBOT_JOINT_STATES:
             joints.append(np.asarray(m.decode(name, message.data).positions))
-    t0 = min(t - s.sample * Ts_ns for t, s in statuses)  # the sim's clock, best case
-    lateness = [(t - (t0 + c.start_sample * Ts_ns)) / 1e6 for t, c in chunks]
+    # the sim's progress (sample against wall-clock log time) at each chunk's arrival
+    times = np.array([t for t, _ in statuses], dtype=float)
+    samples = np.array([s.sample for _, s in statuses], dtype=float)
+    lateness = [float(np.interp(t, times, samples) - c.start_sample) * cfg.Ts * 1e3
+                for t, c in chunks if t > times[0]]  # before its first status the sim waits
+    # launch stops the rc first: the sim then holds (an underrun by design); count only
+    # what happened while the rc still streamed
+    rc_end = max(t for t, _ in chunks)
+    statuses = [(t, s) for t, s in statuses if t <= rc_end]
     health = [s.health for _, s in statuses]
     episodes = sum(1 for a, b in itertools.pairwise(health)
                    if a != "underrun" and b == "underrun")
