@@ -150,7 +150,8 @@ def check_before_start(launch: LaunchFile) -> CellCheck:
 
     cfg = check_cell(launch.cell_config)
     return check_cell_usable(cfg, acceleration_limit=launch.safety.joint_acceleration_limit,
-                             scale=launch.scale)
+                             scale=launch.scale, lead_in_s=launch.lead_in_s,
+                             warm_up_s=launch.warm_up_s)
 
 
 def main_check(argv: Sequence[str] | None = None) -> int:

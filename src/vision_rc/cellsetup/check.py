@@ -16,6 +16,12 @@ check_cell` checks that first) and asks, per via-point of its path (``[scenario]
   ``Ts`` over the span that starts at the via-point, against the URDF velocity limits and
   the acceleration limits the rc enforces (``[rc] joint_acceleration_limit`` of a launch
   file, else the URDF effort over the joint's own inertia at home, pinocchio CRBA);
+* **stream** (a workspace path) -- the rc's own IK along the densely sampled path
+  (:mod:`vision_rc.cellsetup.streaming`): the first warm-up sample solved from home, then
+  :class:`~vision_rc.kinematics.StreamingIK` at ``Ts`` through the warm-up and one whole
+  cycle, and the quintic lead-in from home to it; a sample that would need a joint
+  faster than its limit (a configuration flip, a singularity, a null-space drift) fails
+  the via-point whose knot span holds it, as the rc would fault there;
 * **view** -- what the nominal camera sees there (``calib`` intrinsics, marker side):
   the marker's corners in the image with :attr:`PlacementOptions.image_margin_px`, the
   angle between the marker normal and the line of sight, the distance (the tracker's
@@ -344,11 +350,13 @@ def _problems(robot: RobotModel, q: FloatArray | None, why: str, speed: float, a
 
 def check_cell_usable(cfg: CellConfig, *, options: PlacementOptions | None = None,
                       acceleration_limit: tuple[float, ...] | None = None,
-                      scale: float = 1.0) -> CellCheck:
+                      scale: float = 1.0, lead_in_s: float = 2.0,
+                      warm_up_s: float = 1.0) -> CellCheck:
     """Check every via-point of ``cfg``'s path (see the module doc).
 
     ``acceleration_limit`` is a launch file's ``[rc] joint_acceleration_limit`` (None:
-    the URDF's, as the rc takes it); ``scale`` its ``[scenario] scale``.
+    the URDF's, as the rc takes it); ``scale`` its ``[scenario] scale``; ``lead_in_s`` and
+    ``warm_up_s`` its ``[scenario]`` ones (defaults: a launch file's).
     """
     from vision_rc.vision.intrinsics import load_camera
     from vision_rc.vision.markers import MarkerSpec
@@ -377,11 +385,17 @@ def check_cell_usable(cfg: CellConfig, *, options: PlacementOptions | None = Non
     else:
         span_v = span_a = np.full(n, math.nan)
         jv = ja = 0
+    stream_problems: dict[int, list[str]] = {}
+    stream_fixes: list[str] = []
+    if targets is not None and all(reached):
+        stream_problems, stream_fixes = _stream_check(cfg, robot, home, base_T_marker,
+                                                      flange_T_marker, lead_in_s, warm_up_s)
     verdicts: list[ViaVerdict] = []
     for i in range(n):
         q, view = qs[i], views[i]
         problems, margin, manip, cond = _problems(robot, q, why[i], float(span_v[i]),
                                                   float(span_a[i]), view, opts)
+        problems += stream_problems.get(i, [])
         verdicts.append(ViaVerdict(
             index=i, reached=q is not None, q=q, limit_margin_rad=margin, manipulability=manip,
             conditioning=cond, speed_factor=float(span_v[i]),
@@ -389,10 +403,43 @@ def check_cell_usable(cfg: CellConfig, *, options: PlacementOptions | None = Non
             corner_margin_px=view.corner_margin_px, view_angle_deg=view.view_angle_deg,
             distance_m=view.distance_m, side_px=view.side_px, problems=tuple(problems)))
     fixes = _fixes(cfg, robot, verdicts, targets, home, base_T_camera, span_v, span_a,
-                   (jv, ja), acc_source, space, opts)
+                   (jv, ja), acc_source, space, opts) + stream_fixes
     return CellCheck(cfg.path, space, n, cfg.T, tuple(verdicts),
                      float(np.max(span_v)) if all(reached) else math.nan,
                      float(np.max(span_a)) if all(reached) else math.nan, tuple(fixes))
+
+
+def _stream_check(cfg: CellConfig, robot: RobotModel, home: FloatArray,
+                  base_T_marker: FloatArray, flange_T_marker: FloatArray, lead_in_s: float,
+                  warm_up_s: float) -> tuple[dict[int, list[str]], list[str]]:
+    """The rc's streaming IK and lead-in on the nominal path: problems per via-point and
+    the fixes (none when the rc would run it)."""
+    from vision_rc.cellsetup.streaming import lead_in_speed, rc_flange_stream, stream_path
+    from vision_rc.services.rc.stream import LEAD_IN_SPEED
+
+    lead = max(1, math.ceil(lead_in_s / cfg.T - 1e-9))
+    warm = min(cfg.n, math.ceil(warm_up_s / cfg.T - 1e-9))
+    flange, via = rc_flange_stream(base_T_marker, flange_T_marker, cfg.degree, cfg.N, warm)
+    result = stream_path(robot, flange, via, home, cfg.Ts)
+    if result.failure is not None:
+        f = result.failure
+        return ({f.via: [f"the rc's streaming IK fails in the span from here (sample {f.sample}"
+                         f" of the warm-up and cycle at Ts = {cfg.Ts:g} s): {f.reason}"]},
+                [f"the rc's streaming IK (T = {cfg.T:g} s, Ts = {cfg.Ts:g} s, from home through "
+                 f"the warm-up) fails at via-point {f.via}: {f.reason}; give a home ([robot] "
+                 "home) in the configuration the path should run in, move the task away from "
+                 "the singular pose, or run `vision-rc cell init` again (its placement runs "
+                 "this same IK)"])
+    factor = lead_in_speed(robot, home, result.q, lead, cfg.N, cfg.Ts)
+    if factor > LEAD_IN_SPEED:
+        need = factor / LEAD_IN_SPEED * lead * cfg.T
+        return ({0: [f"the lead-in from home needs {factor:.2f}x the velocity limit (the rc "
+                     f"allows {LEAD_IN_SPEED:g})"]},
+                [f"the lead-in of {lead * cfg.T:g} s from home to the path is too short "
+                 f"({factor:.2f}x the velocity limits, the rc allows {LEAD_IN_SPEED:g}): "
+                 f"raise [scenario] lead_in_s to about {need:.2f} s or give a home ([robot] "
+                 "home) nearer the path's start"])
+    return {}, []
 
 
 def _fixes(cfg: CellConfig, robot: RobotModel, verdicts: list[ViaVerdict],

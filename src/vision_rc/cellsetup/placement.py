@@ -18,10 +18,12 @@ of it) and the whole path stays above the base plane. The best-conditioned ones 
 solved along the whole path (IK as ``vision-rc run`` does it: from ``home``, the
 posture pull toward ``home`` on a 7-joint arm, consecutive via-points at most half of
 what the velocity limits allow in one knot span apart) and scored by the worst
-via-point's conditioning and joint-limit margin; the first of them whose every
-via-point is also seen (:func:`view_checks`: in the image, facing the camera, at a
-distance the tracker's accuracy table covers, no link of the robot on the line of
-sight) is the placement. If none is seen because the robot hides the marker (a flange
+via-point's conditioning and joint-limit margin; the first of them that the rc's own
+streaming IK runs (:mod:`vision_rc.cellsetup.streaming`: dense, at the launch file's
+``T`` and ``Ts``, from home through the warm-up, no joint faster than its limit, the
+lead-in within the rc's share of the limits) and whose every via-point is also seen
+(:func:`view_checks`: in the image, facing the camera, at a distance the tracker's
+accuracy table covers, no link of the robot on the line of sight) is the placement. If none is seen because the robot hides the marker (a flange
 link whose shape reaches past its frame), the search runs again with the marker on a
 longer bracket (``larger_marker_offsets_m``).
 
@@ -94,6 +96,10 @@ class PlacementOptions:
     min_radius_m: float = 0.30
     #: the smallest knot span the cell will run (launch's T); joint steps are checked at it
     T_s: float = 0.25
+    #: the rc's control period and warm-up (the launch file init writes): the placement
+    #: runs the rc's streaming IK (:mod:`vision_rc.cellsetup.streaming`) at these
+    Ts_s: float = 0.001
+    warm_up_s: float = 1.0
     #: configurations sampled, candidates solved along the whole path
     samples: int = 6000
     candidates: int = 80
@@ -310,6 +316,27 @@ def _path_score(robot: RobotModel, q_path: FloatArray, options: PlacementOptions
     return score, float(margins[:, 0].min()), float(conds.min()), margins, conds
 
 
+def _streams(robot: RobotModel, base_T_marker: FloatArray, flange_T_marker: FloatArray,
+             home: FloatArray, opts: PlacementOptions) -> bool:
+    """Does the rc's streaming IK run the path at ``opts.T_s`` from ``home`` (dense, from
+    the warm-up on), with the lead-in within the rc's share of the velocity limits?"""
+    from vision_rc.cellsetup.streaming import lead_in_speed, rc_flange_stream, stream_path
+    from vision_rc.services.rc.stream import LEAD_IN_SPEED
+
+    N = max(1, round(opts.T_s / opts.Ts_s))
+    warm = math.ceil(opts.warm_up_s / opts.T_s - 1e-9)
+    flange, via = rc_flange_stream(base_T_marker, flange_T_marker, 3, N, warm)
+    result = stream_path(robot, flange, via, home, opts.Ts_s)
+    if not result.ok:
+        return False
+    lead = max(1, math.ceil(_LEAD_IN_S / opts.T_s - 1e-9))
+    return lead_in_speed(robot, home, result.q, lead, N, opts.Ts_s) <= LEAD_IN_SPEED
+
+
+#: the lead-in the launch file init writes (``[scenario] lead_in_s``)
+_LEAD_IN_S = 2.0
+
+
 def view_checks(robot: RobotModel, q_path: FloatArray, base_T_marker: FloatArray,
                 base_T_camera: FloatArray, intrinsics: CameraIntrinsics, marker_side_m: float,
                 options: PlacementOptions, *, occlusion: bool = True,
@@ -468,6 +495,10 @@ def _search(robot: RobotModel, vias: FloatArray, intrinsics: CameraIntrinsics,
             reasons[f"not seen: {bad[0]}"] = reasons.get(f"not seen: {bad[0]}", 0) + 1
             continue
         seed = c.q if home is None else home
+        if not _streams(robot, base_T_marker, c.flange_T_marker, seed, opts):
+            reasons["the rc's streaming IK flips on the path"] = reasons.get(
+                "the rc's streaming IK flips on the path", 0) + 1
+            continue
         return Placement(base_T_task=c.base_T_task, camera_T_task=camera_T_task,
                          base_T_camera=base_T_camera,
                          true_base_T_camera=base_T_camera @ error_inv,
