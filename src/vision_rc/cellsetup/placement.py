@@ -23,9 +23,10 @@ streaming IK runs (:mod:`vision_rc.cellsetup.streaming`: dense, at the launch fi
 ``T`` and ``Ts``, from home through the warm-up, no joint faster than its limit, the
 lead-in within the rc's share of the limits) and whose every via-point is also seen
 (:func:`view_checks`: in the image, facing the camera, at a distance the tracker's
-accuracy table covers, no link of the robot on the line of sight) is the placement. If none is seen because the robot hides the marker (a flange
-link whose shape reaches past its frame), the search runs again with the marker on a
-longer bracket (``larger_marker_offsets_m``).
+accuracy table covers, no link of the robot on the line of sight) is the placement. If
+none is seen because the robot hides the marker (a flange link whose shape reaches past
+its frame), the search runs again with the marker on a longer bracket
+(``larger_marker_offsets_m``).
 
 Measures: ``conditioning`` is the inverse condition number of the flange Jacobian with
 its rotation rows scaled by ``length_scale_m`` (1 isotropic, 0 singular);
