@@ -138,3 +138,45 @@ def test_launch_refuses_to_start_a_cell_that_fails_the_check(cell, tmp_path, cap
     assert "the cell check failed; nothing started" in err
     assert "IK does not reach" in err and "move the task about" in err
     assert not (tmp_path / "run" / "logs").exists()  # no service was started
+
+
+def test_the_rcs_streaming_ik_refuses_a_jump_on_the_path_and_names_its_via_point():
+    from vision_rc.cellsetup.streaming import rc_flange_stream, stream_path
+    from vision_rc.kinematics import RobotModel
+
+    cfg = load_cell_config(CALIB / "cell.toml")
+    launch = load_launch_file(ROOT / "services" / "cell.toml")
+    task = launch.task()
+    robot = RobotModel(cfg.urdf, cfg.flange_link)
+    flange, via = rc_flange_stream(task.base_T_marker, task.flange_T_marker, cfg.degree,
+                                   cfg.N, 2)
+    smooth = stream_path(robot, flange[:3 * cfg.N], via[:3 * cfg.N], np.asarray(cfg.home),
+                         cfg.Ts)
+    assert smooth.ok and np.all(smooth.speed_factor < 1)
+    jumped = flange[:3 * cfg.N].copy()
+    jumped[cfg.N + 7:, :3, 3] += [0.0, 0.0, 0.05]  # 50 mm in one sample
+    result = stream_path(robot, jumped, via[:3 * cfg.N], np.asarray(cfg.home), cfg.Ts)
+    assert not result.ok
+    assert result.failure.sample == cfg.N + 7 and result.failure.via == via[cfg.N + 7]
+    assert "more than its bound" in result.failure.reason
+    assert len(result.q) == cfg.N + 7  # the samples before the jump
+
+
+def test_a_lead_in_too_short_to_reach_the_path_from_home_exits_1_and_names_a_longer_one(
+        cell, tmp_path, capsys):
+    text = cell.read_text().replace("home = [0.0, 0.35, -0.55, 0.0, 0.2, 0.0]",
+                                    "home = [0.6, 0.35, -0.55, 0.0, 0.2, 0.0]")
+    cell.write_text(text)
+    launch = load_launch_file(ROOT / "services" / "cell.toml",
+                              overrides={"cell.config": str(cell), "scenario.lead_in_s": 0.25})
+    path = launch.write(tmp_path / "launch.toml")
+    code, out = check(path, capsys)
+    assert code == 1, out
+    fix = next(line for line in out.splitlines() if "lead-in" in line and "raise" in line)
+    assert "raise [scenario] lead_in_s to about" in fix
+    longer = float(re.search(r"lead_in_s to about ([0-9.]+) s", fix).group(1))
+    assert longer > 0.25
+    launch = load_launch_file(ROOT / "services" / "cell.toml",
+                              overrides={"cell.config": str(cell), "scenario.lead_in_s": longer + 0.25})
+    code, out = check(launch.write(tmp_path / "launch2.toml"), capsys)
+    assert code == 0, out  # the fix it names works
