@@ -7,8 +7,9 @@ cell runs; each service's memory is flat: from a fifth of the run (start-up and 
 cycles allocate what a service keeps) to the end it grows by less than
 :data:`GROWTH_BOUND_KB`. At the end the MCAP reads fully with the mcap reader: every chunk
 and the data section CRC-checked, the summary present and its message count equal to
-what the reader reads. About 4 minutes on an idle 2-core machine; the test waits on the
-cell's progress, so a busy machine makes it slower, not red.
+what the reader reads. 240 s of cell time: a few minutes where lockstep runs at about real
+time, 16-40 min on this 2-core machine shared with other work (0.1-0.25x real time);
+the test waits on the cell's progress, so a busy machine makes it slower, not red.
 """
 
 from __future__ import annotations
