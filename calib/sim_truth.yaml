@@ -11,7 +11,8 @@
 #   at transmission_hz that the motor-side encoders do not see; URDF torque limits.
 # repeatability: what makes the robot not perfectly repeatable (ISO 9283 pose
 #   repeatability; vision_rc.sim.truth.RepeatabilityConfig), drawn from the run's seed:
-#   motor-side Coulomb friction of friction_ratio x the joint's torque limit, its level
+#   motor-side Coulomb friction of level Kp x friction_rad (the position error it leaves
+#   the drive's position loop of gain Kp), its level
 #   random-walking by friction_variation (relative std, correlation time friction_time_s);
 #   a backlash dead band of backlash_rad (total, rad) in each transmission, the gear
 #   backlash_stiffness_ratio as stiff inside it; the longest link growing by
@@ -69,9 +70,9 @@ drive:
   torque_limit_scale: 1.0
 gravity: 9.81
 repeatability:
-  friction_ratio: 0.0035
+  friction_rad: 7.0e-05
   friction_variation: 0.15
-  friction_time_s: 5.0
+  friction_time_s: 2.0
   backlash_rad: 2.0e-05
   backlash_stiffness_ratio: 0.3
   thermal_drift_m: 5.0e-05

@@ -43,9 +43,30 @@ def test_knot_error_falls_100x_within_5_cycles_and_the_whole_path_80_percent(lea
     assert _rms(learned, "true")[5] < _rms(learned, "true")[0] / 3
 
 
+@pytest.fixture(scope="module")
+def repeatable_config(short_config, tmp_path_factory):
+    """The short cell on a perfectly repeatable robot (``repeatability: null``)."""
+    import yaml
+    from dataclasses import replace
+
+    truth = yaml.safe_load(Path(short_config.sim_truth).read_text())
+    truth["repeatability"] = None
+    path = tmp_path_factory.mktemp("repeatable") / "sim_truth.yaml"
+    path.write_text(yaml.safe_dump(truth))
+    return replace(short_config, sim_truth=path)
+
+
+@pytest.fixture(scope="module")
+def learned_repeatable(repeatable_config):
+    """The learning run on the repeatable robot: by cycle 4 the knot error of the default
+    robot is within a few times its varying friction's floor, which the contraction of
+    the loop does not describe."""
+    return run_joint(repeatable_config, 6, seed=0, **SHORT)
+
+
 def test_stability_report_on_the_first_learning_cycles_predicts_the_contraction(
-        learned) -> None:
-    c = predicted_contraction(learned, degree=3, r=4, kp=1.0, fit_cycles=(1, 2),
+        learned_repeatable) -> None:
+    c = predicted_contraction(learned_repeatable, degree=3, r=4, kp=1.0, fit_cycles=(1, 2),
                               predict=(2, 3, 4))
     assert 0 < c["observed_mean"] < 1
     assert c["predicted_mean"] == pytest.approx(c["observed_mean"], rel=0.2)
@@ -53,11 +74,13 @@ def test_stability_report_on_the_first_learning_cycles_predicts_the_contraction(
     assert c["bound"] < 1.0
 
 
-def test_learning_off_runs_10_cycles_without_drift(short_config, learned) -> None:
-    result = run_joint(short_config, 10, seed=0, learning=False, **SHORT)
+def test_learning_off_runs_10_cycles_without_drift(repeatable_config,
+                                                  learned_repeatable) -> None:
+    # on the perfectly repeatable robot (the default one repeats to its RP, not exactly)
+    result = run_joint(repeatable_config, 10, seed=0, learning=False, **SHORT)
     # cycle 0 of a learning run is the cycle before learning, up to the last r control
     # points that its own first errors already move on the continuous seam
-    assert _rms(learned)[0] == pytest.approx(_rms(result)[0], rel=1e-2)
+    assert _rms(learned_repeatable)[0] == pytest.approx(_rms(result)[0], rel=1e-2)
     knots = result.measured_knots
     assert np.all(np.isfinite(knots))
     # the same reference every cycle: the cell repeats itself (no drift, no blow-up) to

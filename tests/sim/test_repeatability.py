@@ -33,7 +33,7 @@ def test_rp_is_the_mean_distance_from_the_barycentre_plus_three_deviations() -> 
 def test_repeatability_is_on_by_default_in_the_shipped_truth(default_config: CellConfig) -> None:
     truth = load_sim_truth(default_config.sim_truth)
     assert truth.repeatability == RepeatabilityConfig()
-    assert truth.repeatability.friction_ratio > 0 and truth.repeatability.thermal_drift_m > 0
+    assert truth.repeatability.friction_rad > 0 and truth.repeatability.thermal_drift_m > 0
 
 
 @pytest.mark.slow
@@ -72,7 +72,7 @@ def test_the_same_seed_gives_the_same_robot_and_another_seed_another(
 
 def test_the_thermal_drift_grows_the_longest_link_first_order(default_config: CellConfig
                                                               ) -> None:
-    rep = RepeatabilityConfig(friction_ratio=0.0, backlash_rad=0.0, thermal_drift_m=1e-4,
+    rep = RepeatabilityConfig(friction_rad=0.0, backlash_rad=0.0, thermal_drift_m=1e-4,
                               thermal_time_s=1.0)
     truth = dataclasses.replace(load_sim_truth(default_config.sim_truth), repeatability=rep)
     with Cell(default_config, np.random.default_rng(0), truth=truth) as cell:
@@ -84,18 +84,18 @@ def test_the_thermal_drift_grows_the_longest_link_first_order(default_config: Ce
 
 
 @pytest.mark.parametrize(("field", "value", "match"), [
-    ("friction_ratio", 2.0, r"friction_ratio = 2 must be in 0\.\.0\.2; a share"),
+    ("friction_rad", 2.0, r"friction_rad = 2 must be in 0\.\.0\.00175; the friction as"),
     ("backlash_rad", 0.5, r"backlash_rad = 0\.5 must be in .*arcmin"),
     ("thermal_drift_m", 0.05, r"thermal_drift_m = 0\.05 must be in .*0\.05 mm is 5e-05"),
     ("friction_time_s", 0.0, r"friction_time_s = 0 must be > 0 s"),
-    ("frictoin_ratio", 0.01, r"frictoin_ratio.*friction_ratio"),
+    ("frictoin_rad", 0.01, r"frictoin_rad.*friction_rad"),
 ])
 def test_a_repeatability_table_out_of_range_or_misspelt_is_refused(
         tmp_path: Path, default_config: CellConfig, field: str, value: float,
         match: str) -> None:
     text = Path(default_config.sim_truth).read_text()
     text = text.replace("repeatability:\n", f"repeatability:\n  {field}: {value}\n", 1)
-    if field in ("friction_ratio", "backlash_rad", "thermal_drift_m", "friction_time_s"):
+    if field in ("friction_rad", "backlash_rad", "thermal_drift_m", "friction_time_s"):
         lines = [ln for ln in text.splitlines() if not ln.startswith(f"  {field}: ")
                  or ln == f"  {field}: {value}"]
         text = "\n".join(lines) + "\n"

@@ -172,7 +172,7 @@ class Cell:
         M = self._mass_matrix(self.home)
         gains = drive_gains(self.truth_config.drive, M, self.limits.effort)
         rep = self.truth_config.repeatability
-        effects = None if rep is None else drive_effects(rep, gains.torque_limit)
+        effects = None if rep is None else drive_effects(rep, gains)
         self.drives = JointDrives(gains, self.Ts, effects, self._robot_rng)
         self._thermal = self._thermal_link() if rep is not None and rep.thermal_drift_m > 0 \
             else None

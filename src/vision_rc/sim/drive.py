@@ -75,9 +75,10 @@ class DriveEffects:
     inband_ratio: float
 
 
-def drive_effects(config: RepeatabilityConfig, torque_limit: FloatArray) -> DriveEffects:
-    """The drive's share of ``config`` for joints with these torque limits."""
-    return DriveEffects(config.friction_ratio * np.asarray(torque_limit, dtype=float),
+def drive_effects(config: RepeatabilityConfig, gains: DriveGains) -> DriveEffects:
+    """The drive's share of ``config`` for drives with these gains (friction level
+    ``Kp friction_rad``)."""
+    return DriveEffects(config.friction_rad * gains.kp,
                         config.friction_variation, config.friction_time_s,
                         0.5 * config.backlash_rad, config.backlash_stiffness_ratio)
 

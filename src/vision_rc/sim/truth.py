@@ -34,7 +34,7 @@ _MAX_PLACEMENT_M = 0.05
 _MAX_PLACEMENT_RAD = math.radians(10.0)
 _MAX_PAYLOAD_KG = 100.0
 #: the repeatability effects' sizes: beyond these they are unit slips or a broken robot
-_MAX_FRICTION_RATIO = 0.2  # Coulomb level, share of the torque limit
+_MAX_FRICTION_RAD = math.radians(0.1)  # Coulomb level, as the position loop's error
 _MAX_BACKLASH_RAD = math.radians(0.1)
 _MAX_THERMAL_M = 0.005
 
@@ -91,7 +91,8 @@ class RepeatabilityConfig:
 
     Per joint, on the motor side (:mod:`vision_rc.sim.drive`):
 
-    * Coulomb friction of level ``friction_ratio`` times the joint's torque limit, the
+    * Coulomb friction of level ``Kp friction_rad`` (N m: the friction expressed as the
+      position error it leaves the drive's position loop, ``Kp`` the drive's gain), the
       level scaled by ``1 + v(t)`` where ``v`` is a slow random walk (Ornstein-Uhlenbeck:
       standard deviation ``friction_variation``, correlation time ``friction_time_s``),
       one per joint -- lubricant temperature and load history;
@@ -113,9 +114,9 @@ class RepeatabilityConfig:
     repeats each cycle exactly (only the encoder quantisation differs).
     """
 
-    friction_ratio: float = 0.0035
+    friction_rad: float = 7e-5
     friction_variation: float = 0.15
-    friction_time_s: float = 5.0
+    friction_time_s: float = 2.0
     backlash_rad: float = 2e-5
     backlash_stiffness_ratio: float = 0.3
     thermal_drift_m: float = 5e-5
@@ -126,8 +127,9 @@ def _check_repeatability(rep: RepeatabilityConfig, where: str) -> None:
     """Sizes of the repeatability effects: within physical ranges, else a unit slip."""
     w = f"{where} repeatability"
     checks = (
-        ("friction_ratio", rep.friction_ratio, 0.0, _MAX_FRICTION_RATIO,
-         "a share of the joint's torque limit (2 % is 0.02)"),
+        ("friction_rad", rep.friction_rad, 0.0, _MAX_FRICTION_RAD,
+         "the friction as the position error it leaves the drive, in rad (1e-4 is 0.0057 "
+         "deg)"),
         ("friction_variation", rep.friction_variation, 0.0, 1.0,
          "the relative standard deviation of the friction level (15 % is 0.15)"),
         ("backlash_rad", rep.backlash_rad, 0.0, _MAX_BACKLASH_RAD,
