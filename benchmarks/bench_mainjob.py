@@ -36,10 +36,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _launch(out: Path, launch_file: Path, extra: list[str], env: dict[str, str]
-            ) -> tuple[float, int]:
+def _launch(out: Path, launch_file: Path, extra: list[str], env: dict[str, str],
+            entry: str) -> tuple[float, int]:
     cmd = [sys.executable, "-m", "vision_rc.apps.cli", "launch", str(launch_file),
-           "--out", str(out), "--quiet", *extra]
+           "--out", str(out), "--quiet", "--entry", entry, *extra]
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                           text=True, check=False)
@@ -73,6 +73,9 @@ def main() -> int:
                         help="comma-separated settings to run: old, new (default old,new)")
     parser.add_argument("--cycles", type=int, help="override the launch file's cycles")
     parser.add_argument("--keep", type=Path, help="keep the run folders under this folder")
+    parser.add_argument("--entry", default="tcp/127.0.0.1:17447",
+                        help="the cells' entry endpoint (default tcp/127.0.0.1:17447, not "
+                             "the launch file's 7447: a demo running beside is another cell)")
     args = parser.parse_args()
 
     env = dict(os.environ, TQDM_DISABLE="1")
@@ -95,7 +98,7 @@ def main() -> int:
     for rep in range(args.repeat):
         for name, (extra, run_env, launch_file) in settings.items():
             out = base / f"{name}-{rep}"
-            wall, rc = _launch(out, launch_file, extra, run_env)
+            wall, rc = _launch(out, launch_file, extra, run_env, args.entry)
             digest = _digest(out / "summary.json")
             same = first_digest.setdefault(name, digest) == digest
             walls[name].append(wall)
