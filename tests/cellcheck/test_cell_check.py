@@ -177,6 +177,7 @@ def test_a_lead_in_too_short_to_reach_the_path_from_home_exits_1_and_names_a_lon
     longer = float(re.search(r"lead_in_s to about ([0-9.]+) s", fix).group(1))
     assert longer > 0.25
     launch = load_launch_file(ROOT / "services" / "cell.toml",
-                              overrides={"cell.config": str(cell), "scenario.lead_in_s": longer + 0.25})
+                              overrides={"cell.config": str(cell),
+                                         "scenario.lead_in_s": longer + 0.25})
     code, out = check(launch.write(tmp_path / "launch2.toml"), capsys)
     assert code == 0, out  # the fix it names works

@@ -57,6 +57,26 @@ def test_the_panda_gets_a_cell_with_its_fingers_held_fixed(panda_urdf: Path,
     _check_folder(done)
 
 
+def test_the_pandas_cell_runs_in_the_rcs_streaming_ik_and_passes_the_launch_check(
+        panda_urdf: Path, tmp_path: Path) -> None:
+    from vision_rc.apps.preflight import check_before_start
+    from vision_rc.services.rc.workspace import WorkspaceRC
+
+    done = init_cell(tmp_path / "panda", panda_urdf, "panda_hand_tcp")
+    launch = load_launch_file(done.launch_file)
+    result = check_before_start(launch)
+    assert result.usable, result.text(failures_only=True)
+    rc = WorkspaceRC(launch)  # the rc's own lead-in, warm-up and first chunk
+    chunks = rc.start()
+    assert rc.fault is None
+    for _ in range(launch.cell_config.n):  # and one whole cycle
+        rc.path_chunk()
+        assert rc.fault is None
+    q = np.vstack([c for _, c in chunks])
+    speed = np.abs(np.diff(q, axis=0)).max(axis=0) / launch.cell_config.Ts
+    assert np.all(speed < rc.robot.limits.velocity)
+
+
 def test_the_payload_sits_out_along_the_tool_axis(ur5_urdf: Path, tmp_path: Path) -> None:
     done = init_cell(tmp_path / "ur5", ur5_urdf, "tool0")
     truth = yaml.safe_load((tmp_path / "ur5" / "sim_truth.yaml").read_text())
