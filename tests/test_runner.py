@@ -46,8 +46,9 @@ def test_knot_error_falls_100x_within_5_cycles_and_the_whole_path_80_percent(lea
 @pytest.fixture(scope="module")
 def repeatable_config(short_config, tmp_path_factory):
     """The short cell on a perfectly repeatable robot (``repeatability: null``)."""
-    import yaml
     from dataclasses import replace
+
+    import yaml
 
     truth = yaml.safe_load(Path(short_config.sim_truth).read_text())
     truth["repeatability"] = None

@@ -84,9 +84,9 @@ def test_the_thermal_drift_grows_the_longest_link_first_order(default_config: Ce
 
 
 @pytest.mark.parametrize(("field", "value", "match"), [
-    ("friction_rad", 2.0, r"friction_rad = 2 must be in 0\.\.0\.00175; the friction as"),
+    ("friction_rad", 2.0, r"friction_rad = 2 must be in 0\.\.0\.00174533; the friction as"),
     ("backlash_rad", 0.5, r"backlash_rad = 0\.5 must be in .*arcmin"),
-    ("thermal_drift_m", 0.05, r"thermal_drift_m = 0\.05 must be in .*0\.05 mm is 5e-05"),
+    ("thermal_drift_m", 0.05, r"thermal_drift_m = 0\.05 must be in .*0\.05 mm is 5e-5\)"),
     ("friction_time_s", 0.0, r"friction_time_s = 0 must be > 0 s"),
     ("frictoin_rad", 0.01, r"frictoin_rad.*friction_rad"),
 ])
