@@ -44,7 +44,10 @@ real occlusion or a knocked camera; the bump is logged and said in ``sim/status`
 
 Frames are rendered here (not through the cell's frame sink) at every via-point instant
 and every ``1 / camera_rate_hz``, so the time of physics, rendering, encoding and
-scoring can be told apart (logged at exit).
+scoring can be told apart (logged at exit). Joint states and ``tf`` go with every frame;
+with a free-running camera slower than the adapter contract's 10 Hz
+(``MIN_JOINT_STATE_RATE_HZ``, e.g. the 2 Hz of ``services/cell.toml``) also every
+100 ms of sim time between the frames, without one.
 
 While it waits for setpoints the sim repeats its status every
 :data:`STATUS_HEARTBEAT_S` with the message ``"waiting for setpoints"`` and where its
@@ -67,6 +70,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
+from vision_rc.adapters.contract import MIN_JOINT_STATE_RATE_HZ
 from vision_rc.config.launch import LaunchFile
 from vision_rc.core.bspline import periodic_control_points, sample_periodic
 from vision_rc.errors import DecodeError, FaultError
@@ -144,6 +148,11 @@ class SimService:
             log.warning("%s", skipped)
         rate = cfg.camera_rate_hz
         self.frame_period = round(1.0 / (rate * cfg.Ts)) if rate > 0 else 0
+        #: a free-running camera slower than the contract's MIN_JOINT_STATE_RATE_HZ: joint
+        #: states and tf also every this many samples, without a frame (0: only with the
+        #: frames, as with a faster camera or none, ``camera_rate_hz = 0``)
+        state_period = max(1, int(1.0 / (MIN_JOINT_STATE_RATE_HZ * cfg.Ts) + 1e-9))
+        self.state_period = state_period if self.frame_period > state_period else 0
         self._last_frame_sample = -1
         self.timing: defaultdict[str, float] = defaultdict(float)
         self.frames = 0
@@ -260,6 +269,8 @@ class SimService:
         events = [(k // self.stride + 1) * self.stride if k % self.stride else k]
         if self.frame_period:
             events.append(-(-k // self.frame_period) * self.frame_period)
+        if self.state_period:
+            events.append(-(-k // self.state_period) * self.state_period)
         N = self.schedule.N
         events.append(-(-k // N) * N)
         return min(events)
@@ -296,10 +307,15 @@ class SimService:
         if k != self._last_frame_sample:
             tag = self.schedule.via_at(k)
             free = self.frame_period and k % self.frame_period == 0
-            if (tag is not None or free) and not self.camera:
+            if tag is None and not free and self.state_period and k % self.state_period == 0:
+                free, render = True, False  # a joint state only: no frame due here
+            else:
+                render = self.camera
+            if (tag is not None or free) and not render:
                 self._last_frame_sample = k
                 t0 = clock()
-                self._publish_state(int(cell.stamp_ns))  # the camera is a camera service
+                # the camera is a camera service, or no frame is due at a joint state's instant
+                self._publish_state(int(cell.stamp_ns))
                 self.timing["encode+publish"] += clock() - t0
             elif tag is not None or free:
                 self._last_frame_sample = k
