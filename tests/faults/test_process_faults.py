@@ -230,6 +230,7 @@ class SimKnots:
         from vision_rc.wire.transport import TransportConfig, ZenohTransport
 
         self.knot = -1
+        self.underrun = threading.Event()  #: set when a status says ``underrun``
         self._transport = ZenohTransport(TransportConfig(entry=entry))
         self._transport.__enter__()
         self._sub = self._transport.subscribe(m.SIM_STATUS)
@@ -241,7 +242,10 @@ class SimKnots:
         while not self._stop.is_set():
             payload = self._sub.recv(timeout=0.2)
             if payload is not None:
-                self.knot = max(self.knot, m.SimStatus.decode(payload).knot)
+                status = m.SimStatus.decode(payload)
+                self.knot = max(self.knot, status.knot)
+                if status.health == "underrun":
+                    self.underrun.set()
 
     def wait_advance(self, knots: int, stall_s: float = STALL_S) -> None:
         """Wait until the sim is ``knots`` further than now, however slowly it goes;
@@ -686,9 +690,17 @@ def test_a_realtime_underrun_is_followed_by_a_smooth_reentry(tmp_path, launched)
                      "8", "--entry", "tcp/127.0.0.1:17873", "--out", str(out)])
     launched.append(run)
     run.wait_cycle(2, STALL_S)
-    os.kill(run.pid("rc"), signal.SIGSTOP)
-    time.sleep(0.6)  # 3 knots of 0.1 s beyond the rc's 2-knot lookahead; < the 1 s lease
-    os.kill(run.pid("rc"), signal.SIGCONT)
+    knots = SimKnots("tcp/127.0.0.1:17873")
+    launched.append(knots)
+    for _attempt in range(4):  # a slow machine's sim may not run dry within the lease
+        os.kill(run.pid("rc"), signal.SIGSTOP)
+        # until the sim holds (beyond the rc's 2-knot lookahead), never past the 1 s lease
+        knots.underrun.wait(0.9)
+        os.kill(run.pid("rc"), signal.SIGCONT)
+        if knots.underrun.is_set():
+            break
+        knots.wait_advance(6)  # back on the path, then again
+    assert knots.underrun.is_set(), "the sim never ran out of setpoints"
     code = run.finish()
     assert code == 0, run.text()
     rc_log = (out / "logs" / "rc.log").read_text()
