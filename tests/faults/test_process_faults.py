@@ -692,14 +692,12 @@ def test_a_realtime_underrun_is_followed_by_a_smooth_reentry(tmp_path, launched)
     run.wait_cycle(2, STALL_S)
     knots = SimKnots("tcp/127.0.0.1:17873")
     launched.append(knots)
-    for _attempt in range(4):  # a slow machine's sim may not run dry within the lease
-        os.kill(run.pid("rc"), signal.SIGSTOP)
-        # until the sim holds (beyond the rc's 2-knot lookahead), never past the 1 s lease
-        knots.underrun.wait(0.9)
-        os.kill(run.pid("rc"), signal.SIGCONT)
-        if knots.underrun.is_set():
-            break
-        knots.wait_advance(6)  # back on the path, then again
+    os.kill(run.pid("rc"), signal.SIGSTOP)
+    # until the sim holds (it has run past the rc's 2-knot lookahead): 0.2 s of sim time,
+    # which a loaded machine's sim may take longer than the 1 s lease to run through (then
+    # launch reports the rc lost and back, nothing else changes)
+    knots.underrun.wait(30)
+    os.kill(run.pid("rc"), signal.SIGCONT)
     assert knots.underrun.is_set(), "the sim never ran out of setpoints"
     code = run.finish()
     assert code == 0, run.text()
