@@ -291,6 +291,12 @@ class Tracker:
                            frame.via_index, corners=corners)
 
     def _process(self, frame: FrameLike, via: ViaPoint | None) -> TrackResult:
+        """Detect, solve, check with depth, fuse, gate: the pose of one frame or a refusal.
+
+        One function on purpose (about 90 lines): the gates run in the order of
+        :class:`RejectReason`, each refusal carrying the quality record measured up to its
+        gate; split into steps, that record and the candidates would travel through each.
+        """
         cfg = self.config
         intr = cfg.intrinsics if cfg.intrinsics is not None else frame.intrinsics
         rgb = np.asarray(frame.rgb)
