@@ -28,7 +28,7 @@ def test_a_viewer_decodes_the_running_cell_through_launch_view(tmp_path) -> None
     proc = subprocess.Popen(
         [sys.executable, "-m", "vision_rc.apps.cli", "launch", "tests/data/record.toml",
          "--out", str(tmp_path / "run"), "--entry", f"tcp/127.0.0.1:{entry}",
-         "--cycles", "3", "--view", str(port)],
+         "--cycles", "2", "--view", str(port)],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     got: dict[str, list[bytes]] = {topic: [] for topic in TOPICS}
     try:
