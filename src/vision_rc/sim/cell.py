@@ -46,13 +46,13 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pybullet as pb
-import yaml
 from numpy.typing import ArrayLike, NDArray
 
 from vision_rc.config.calib import load_transform
 from vision_rc.config.cell import CellConfig
 from vision_rc.errors import ConfigError, FaultError, ShapeError
 from vision_rc.kinematics import RobotModel
+from vision_rc.sim.cell_camera import CellCamera
 from vision_rc.sim.cell_types import CameraFaults, CellTrace, CellTruth, SetpointError
 from vision_rc.sim.drive import JointDrives, drive_effects, drive_gains
 from vision_rc.sim.robot import write_true_urdf
@@ -61,7 +61,7 @@ from vision_rc.transforms import invert, transform_from_pos_quat
 from vision_rc.wire.status import Mode
 
 if TYPE_CHECKING:
-    from vision_rc.sim.renderer import CameraNoise, RGBDFrame
+    from vision_rc.sim.renderer import CameraNoise
 
 __all__ = ["CameraFaults", "Cell", "CellTrace", "CellTruth", "SetpointError"]
 
@@ -72,7 +72,7 @@ FloatArray = NDArray[np.float64]
 RESUME_TOLERANCE_RAD = 1e-9
 
 
-class Cell:
+class Cell(CellCamera):
     """The simulated cell. ``Cell(config, rng)``; see the module doc for the contract.
 
     ``truth`` defaults to the file the cell config names; ``mode`` to the config's;
@@ -484,75 +484,6 @@ class Cell:
     @property
     def stamp_ns(self) -> int:
         return self.sample * self.Ts_ns
-
-    # ----------------------------------------------------------------- camera
-
-    def _ensure_camera(self) -> None:
-        if self._camera is not None:
-            return
-        from vision_rc.sim.marker import MarkerVisual
-        from vision_rc.sim.renderer import (
-            CameraIntrinsics,
-            CameraNoise,
-            RGBDCamera,
-            aruco_dictionary,
-        )
-
-        intrinsics = CameraIntrinsics.from_camera_info(self.config.camera_info)
-        try:
-            marker = yaml.safe_load(Path(self.config.marker).read_text())
-            dictionary, marker_id = str(marker["dictionary"]), int(marker["id"])
-            side = float(marker["side_m"])
-        except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as exc:
-            raise ConfigError(f"{self.config.marker}: need dictionary, id and side_m "
-                              f"({exc!r})") from exc
-        noise = self._camera_noise if self._camera_noise is not None else CameraNoise.xtion()
-        self._marker = MarkerVisual(self._client, self._body, self._flange_index,
-                                    self.truth_config.flange_T_marker,
-                                    aruco_dictionary(dictionary), marker_id, side)
-        self._camera = RGBDCamera(self._client, intrinsics, self.truth_config.base_T_camera,
-                                  noise, self._camera_rng)
-        self._frame_key = (-1, 0)  # (sample, frames rendered at it): each frame's noise seed
-
-    @property
-    def camera_intrinsics(self) -> Any:
-        """The intrinsics the camera renders with (publish these)."""
-        self._ensure_camera()
-        return self._camera.intrinsics
-
-    def render(self, cycle: int | None = None, via_index: int | None = None) -> RGBDFrame:
-        """Render an RGB-D frame of the current sample (marker synced to the flange)."""
-        self._ensure_camera()
-        if self._thermal is None:
-            self._marker.sync()
-        else:  # the marker rides on the grown link
-            world_T_marker = self._marker.world_T_link() @ self._marker.link_T_marker
-            world_T_marker[:3, 3] += self.thermal_shift()
-            self._marker.set_world_pose(world_T_marker)
-        faults = self.camera_faults
-        if (faults.bump_at_sample is not None and not self._bumped
-                and self.sample >= faults.bump_at_sample):
-            bumped = np.eye(4) if faults.camera_T_bumped is None else faults.camera_T_bumped
-            self._camera.set_pose(self._camera.world_T_camera @ bumped)
-            self._bumped = True
-            self.faults.append(f"camera bumped at sample {self.sample} (fault injection): "
-                               f"moved {np.round(bumped[:3, 3], 6).tolist()} m in its frame")
-        if faults.marker_hidden_share > 0 and (
-                self._fault_rng.random() < faults.marker_hidden_share):
-            # behind the camera, out of its view: this frame shows no marker
-            behind = self._camera.world_T_camera.copy()
-            behind[:3, 3] -= 5.0 * behind[:3, 2]
-            self._marker.set_world_pose(behind)
-            self.hidden_frames += 1
-        # the frame's noise from (run seed, sample): the same whatever else is rendered
-        from vision_rc.sim.camera_noise import frame_rng
-
-        sample, count = self._frame_key
-        self._frame_key = (self.sample, count + 1 if sample == self.sample else 0)
-        frame: RGBDFrame = self._camera.render(
-            stamp_ns=self.stamp_ns, cycle=cycle, via_index=via_index,
-            rng=frame_rng(self._camera_rng, *self._frame_key))
-        return frame
 
     # ----------------------------------------------------------------- teardown
 
