@@ -8,6 +8,8 @@ rc never gets a measurement to learn from.
 from __future__ import annotations
 
 import json
+import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -23,13 +25,21 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def test_a_run_with_the_marker_hidden_warns_each_cycle_and_exits_3(tmp_path):
     launch = load_launch_file(ROOT / "tests" / "data" / "record.toml", overrides={
-        "faults.marker_hidden_share": 1.0, "scenario.cycles": 2,
-        "cell.entry": "tcp/127.0.0.1:17871"})
+        "faults.marker_hidden_share": 1.0, "scenario.cycles": 2})
     path = launch.write(tmp_path / "hidden.toml")
     out = tmp_path / "run"
-    proc = subprocess.run([sys.executable, "-m", "vision_rc.apps.cli", "launch", str(path),
-                           "--out", str(out)], cwd=ROOT, capture_output=True, text=True,
-                          timeout=400)
+    # its own free entry (never a fixed port another run may hold) and its own process
+    # group, so that a launch stopped by the timeout takes its services with it
+    with subprocess.Popen([sys.executable, "-m", "vision_rc.apps.cli", "launch", str(path),
+                           "--out", str(out), "--entry", "auto"], cwd=ROOT,
+                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                          start_new_session=True) as launched:
+        try:
+            stdout, stderr = launched.communicate(timeout=1800)
+        except subprocess.TimeoutExpired:
+            os.killpg(launched.pid, signal.SIGKILL)
+            raise
+    proc = subprocess.CompletedProcess(launched.args, launched.returncode, stdout, stderr)
     assert proc.returncode == 3, proc.stdout + proc.stderr
     warnings = [line for line in proc.stdout.splitlines() if line.startswith("warning: cycle")]
     assert len(warnings) == 2, proc.stdout

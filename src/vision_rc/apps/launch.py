@@ -83,6 +83,7 @@ from vision_rc.config.launch import (
     with_cli_overrides,
 )
 from vision_rc.errors import ConfigError, DecodeError, VisionRCError
+from vision_rc.services.base import PARENT_PID_ENV
 from vision_rc.wire import messages as msg
 from vision_rc.wire.auth import SECRET_FILE_NAME, RunSecret
 from vision_rc.wire.status import Mode
@@ -112,7 +113,9 @@ class Child:
     def start(self) -> None:
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         self.log_file = open(self.log_path, "wb")  # noqa: SIM115 -- closed in stop()
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        # the service stops (SIGTERM, as on a Ctrl-C) if launch itself dies without
+        # stopping it (services.base.stop_with_parent)
+        env = dict(os.environ, PYTHONUNBUFFERED="1", **{PARENT_PID_ENV: str(os.getpid())})
         # own session: a Ctrl-C in the terminal reaches launch only, which stops in order
         self.proc = subprocess.Popen(self.argv, stdout=self.log_file, stderr=subprocess.STDOUT,
                                      stdin=subprocess.DEVNULL, env=env, start_new_session=True)

@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import logging
+import os
 import signal
 import sys
 import threading
@@ -134,12 +135,40 @@ class ServiceContext:
             signal.signal(sig, handler)
 
 
+#: set by launch to its pid: a service started by launch stops when launch dies
+PARENT_PID_ENV = "VISION_RC_PARENT_PID"
+
+
+def stop_with_parent() -> None:
+    """Have the kernel send SIGTERM to this process when the launch that started it dies.
+
+    Only where launch said so (:data:`PARENT_PID_ENV`) and on Linux (``prctl``
+    ``PR_SET_PDEATHSIG``); SIGTERM stops a service as a Ctrl-C does (the recorder closes
+    its file, the robot holds). A launch killed outright then leaves no service running.
+    """
+    parent = os.environ.get(PARENT_PID_ENV)
+    if not parent or not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    PR_SET_PDEATHSIG = 1
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+    except (OSError, AttributeError):
+        log.warning("cannot ask to be stopped with launch (prctl unavailable)")
+        return
+    if str(os.getppid()) != parent:  # launch died before the request took effect
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
 def serve(service: str, argv: Sequence[str] | None, parser: argparse.ArgumentParser,
           run: RunFn, options: Callable[[argparse.Namespace], dict[str, Any]] | None = None
           ) -> int:
     """Parse, load, open zenoh, run until stopped; exit code 0 clean, 1 fault, 2 config."""
     args = parser.parse_args(list(argv) if argv is not None else None)
     configure_logging(args.log_level, service)
+    stop_with_parent()
     try:
         launch = load_from_args(args)
         if args.alone:
