@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 from test_process_faults import LaunchRun, launched, short_launch_file  # noqa: F401 -- a fixture
 
-from vision_rc.apps.launch import EntryLock, claim_entry, entry_lock_path
+from vision_rc.apps.entry import EntryLock, claim_entry, entry_lock_path
 from vision_rc.config.launch import load_launch_file
 
 ROOT = Path(__file__).resolve().parents[2]
