@@ -64,9 +64,12 @@ def _messages(mcap: Path, topic: str):
 def lossy(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("lossy")
     learned = tmp / "learned.json"
+    # a constant gain: the control points must be eq. (20) of the used errors as the
+    # tracker sent them (the decreasing gain scales each first; tests/core/test_gain.py)
     out, launch = _run(tmp, "lossy", 17961, {
         "rc.save_learned": learned, "faults.marker_hidden_share": HIDDEN,
-        "faults.tracker_outlier_share": OUTLIERS}, "--cycles", "5")
+        "faults.tracker_outlier_share": OUTLIERS, "rc.gain_schedule": "constant"},
+        "--cycles", "5")
     return out, launch, learned
 
 
