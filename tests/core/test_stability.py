@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,12 +20,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vision_rc.apps.lagdemo import closed_yz_path
 from vision_rc.config.stability import load_stability_report, save_stability_report
-from vision_rc.core import BSplineGenerator, BSplineRC, sample_periodic, stability_report
+from vision_rc.core import BSplineGenerator, stability_report
 from vision_rc.core.stability import Excitation, ExcitationWarning, StabilityReport
-from vision_rc.plants.lagged import LaggedPlant, LaggedPlantConfig
-from vision_rc.task.schedule import Schedule
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
+import bench_stability
 
 
 @dataclass(frozen=True)
@@ -44,39 +45,11 @@ RESONANT = Plant(zeta=0.05)  # 6 Hz, T = 0.1 s, 20 samples a span, 40 via-points
 
 
 def run(plant: Plant, kp: float, cycles: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Applied control points and measured via-points ``(cycles, n, 2)``, knot-error rms."""
-    n, N, d = plant.n, plant.N, 3
-    clock = Schedule.in_process(n, N, d)
-    via = closed_yz_path(n)
-    rng = np.random.default_rng(0)
-    rc = BSplineRC(via, degree=d, kp=kp, r=4, seam="continuous")
-    start = sample_periodic(rc.nominal_control_points, d, N)[clock.path_phase(0)]
-    axis = LaggedPlant(LaggedPlantConfig(
-        f_n=6.0, zeta=plant.zeta, gain=plant.gain, Ts=plant.T / N,
-        disturbance=lambda y: np.broadcast_to(np.array([0.0, -0.004]), y.shape)),
-        dim=2, initial=start)
-    line = np.tile(start, (plant.delay, 1))
-    gen = BSplineGenerator.periodic_start(rc.nominal_control_points, N, degree=d)
-    applied = np.zeros((cycles, n, 2))
-    measured = np.zeros((cycles, n, 2))
-    for knot in range(clock.end_knot(cycles)):
-        c_point, i_point = divmod(knot, n)
-        cp = rc.next_control_point()
-        if c_point < cycles:
-            applied[c_point, i_point] = cp
-        y = axis.step(gen.push(cp))
-        if plant.delay:
-            both = np.concatenate([line, y])
-            y, line = both[:N], both[N:]
-        at = clock.via_at(knot * N)
-        if at is None:
-            continue
-        c, i = at
-        y0 = y[0] + (plant.noise * rng.standard_normal(2) if plant.noise else 0.0)
-        measured[c, i] = y0
-        rc.observe(c, i, via[i] - y0)
-    rms = np.sqrt(np.mean(np.sum((via[None] - measured) ** 2, axis=2), axis=1))
-    return applied, measured, rms
+    """Applied control points and measured via-points ``(cycles, n, 2)``, knot-error rms:
+    the learning law through the plant, the benchmark's own loop (6 Hz, seed 0)."""
+    return bench_stability.run_plant(bench_stability.Plant(
+        "test", n=plant.n, T=plant.T, N=plant.N, f_n=6.0, zeta=plant.zeta, gain=plant.gain,
+        delay=plant.delay, noise=plant.noise), kp, cycles)
 
 
 def observed_rate(rms: np.ndarray, floor: float, first: int = 2) -> float:
