@@ -30,6 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vision_rc.apps.cli import describe
+from vision_rc.apps.logread import TopicMessage
 from vision_rc.errors import DecodeError
 from vision_rc.task.schedule import Schedule
 from vision_rc.wire import messages as msg
@@ -133,6 +134,22 @@ def _meta_value(text: str) -> Any:
         return text
 
 
+#: what the report decodes of a run log (the other topics it only counts)
+_DECODED = frozenset((msg.TRACKER_ERROR, msg.TRUTH_ERROR, msg.TRUTH_MARKER_POSE, msg.SCENE))
+
+
+def _decoded_topic(mcap_topic: str) -> bool:
+    return mcap_topic.lstrip("/") in _DECODED
+
+
+def _decode(message: TopicMessage) -> Any:
+    """The decoded message, or None if it does not decode (counted as undecodable)."""
+    try:
+        return msg.decode(message.topic.lstrip("/"), message.data)
+    except DecodeError:
+        return None
+
+
 def read_run(path: str | Path) -> RunLog:
     """Read a run log and the segments that continue it (``run-1.mcap``, ...: a restarted
     recorder's, :func:`vision_rc.apps.logtools.segments`); raises DecodeError for a file
@@ -140,6 +157,7 @@ def read_run(path: str | Path) -> RunLog:
     from mcap.exceptions import McapError
     from mcap.reader import make_reader
 
+    from vision_rc.apps.logread import read_topics
     from vision_rc.apps.logtools import CHUNK_ERRORS, damage_error, segments
 
     p = Path(path)
@@ -164,18 +182,13 @@ def read_run(path: str | Path) -> RunLog:
                         raise DecodeError(f"{p}: no vision_rc.run metadata; not a vision_rc "
                                           "run log")
                     scorer = Scorer(int(meta["n"]))
-                for _schema, channel, message in reader.iter_messages():
-                    name = channel.topic.lstrip("/")
-                    topics[name] += 1
-                    if name not in (msg.TRACKER_ERROR, msg.TRUTH_ERROR, msg.TRUTH_MARKER_POSE,
-                                    msg.SCENE):
-                        continue
-                    try:
-                        decoded = msg.decode(name, message.data)
-                    except DecodeError:
+                counts, found = read_topics(f, reader, _decoded_topic, _decode)
+                for topic, k in counts.items():
+                    topics[topic.lstrip("/")] += k
+                for message, decoded in found:
+                    if decoded is None:
                         bad += 1
-                        continue
-                    if isinstance(decoded, msg.PoseError):
+                    elif isinstance(decoded, msg.PoseError):
                         scorer.add_measured(decoded)
                     elif isinstance(decoded, msg.TruthError):
                         scorer.add_true(decoded)
