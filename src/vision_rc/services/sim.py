@@ -141,6 +141,9 @@ class SimService:
         self.underruns = 0
         self.health = Health.OK
         self._span: tuple[int, int, FloatArray, float, float] | None = None
+        #: the span's ``R_desired @ R_true.T`` so far; their angles are taken at its close,
+        #: in one call (scipy's per-call cost is most of a single rotation's)
+        self._span_rotations: list[FloatArray] = []
         self._last_truth_sample = -1
         self._static_tf = self._static_transforms()
         self.robot = RobotScene(cell.model)
@@ -359,15 +362,25 @@ class SimService:
             self._span = (cycle, via, error, 0.0, 0.0)
         if self._span is not None:
             pos = float(np.linalg.norm(self.path[idx] - task_T_marker[:3, 3]))
-            rot = float(np.linalg.norm(Rotation.from_matrix(
-                self.R_desired @ task_T_marker[:3, :3].T).as_rotvec()))
+            self._span_rotations.append(self.R_desired @ task_T_marker[:3, :3].T)
             c, v, e, pmax, rmax = self._span
-            self._span = (c, v, e, max(pmax, pos), max(rmax, rot))
+            self._span = (c, v, e, max(pmax, pos), rmax)
+
+    def _span_rotation_max(self, rmax: float) -> float:
+        """``rmax`` and the largest rotation angle of the span's rotations so far (their
+        rotation vectors in one batch: each the same as it would be on its own)."""
+        if self._span_rotations:
+            rotvecs = Rotation.from_matrix(np.array(self._span_rotations)).as_rotvec()
+            for rotvec in rotvecs:
+                rmax = max(rmax, float(np.linalg.norm(rotvec)))
+            self._span_rotations = []
+        return rmax
 
     def _close_span(self) -> None:
         if self._span is None:
             return
         cycle, via, error, pmax, rmax = self._span
+        rmax = self._span_rotation_max(rmax)
         stamp = self.schedule.via_sample(cycle, via) * self.schedule.Ts_ns
         self.pub[msg.TRUTH_ERROR].put(
             msg.TruthError(stamp, cycle, via, error, pmax, rmax).encode())

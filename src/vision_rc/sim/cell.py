@@ -37,6 +37,7 @@ The state "at sample k" is the state at time ``k * Ts``, before the setpoint of 
 from __future__ import annotations
 
 import itertools
+import math
 import shutil
 import tempfile
 import time
@@ -124,7 +125,8 @@ class Cell(CellCamera):
             raise
         self.sample = 0
         self.faults: list[str] = []
-        self._chunks: deque[tuple[int, FloatArray]] = deque()
+        #: buffered chunks: (first sample, setpoints, the same as lists of Python floats)
+        self._chunks: deque[tuple[int, FloatArray, list[list[float]]]] = deque()
         self._buffer_end = 0
         self._last_setpoint = self.home.copy()
         self._holding = False
@@ -248,7 +250,7 @@ class Cell(CellCamera):
         self._last_setpoint = r.copy()
         self._holding = False
         self._wall_anchor = None
-        self._reading = self._encode(self.drives.theta)
+        self._reading = self._encode(self.drives.theta_list)
 
     # ----------------------------------------------------------------- setpoints
 
@@ -334,7 +336,7 @@ class Cell(CellCamera):
                 f"would move at {speed[i, j]:.6g} rad/s, beyond its velocity limit "
                 f"{vmax[j]:.6g} rad/s")
         chunk.setflags(write=False)
-        self._chunks.append((start_sample, chunk))
+        self._chunks.append((start_sample, chunk, chunk.tolist()))
         self._buffer_end = start_sample + len(chunk)
         self._holding = False
 
@@ -360,14 +362,22 @@ class Cell(CellCamera):
 
     # ----------------------------------------------------------------- running
 
-    def _encode(self, theta: FloatArray) -> FloatArray:
+    def _encode(self, theta: list[float]) -> list[float]:
+        """The encoder readings of motor positions ``theta`` (Python floats): noise, then
+        the quantisation ``np.round(y / res) * res`` done per joint (round half to even,
+        the sign of a zero kept, as ``np.round`` gives it)."""
         enc = self.config.encoder
         y = theta
         if enc.noise_rad > 0:
-            y = y + self._encoder_rng.normal(0.0, enc.noise_rad, size=self.nq)
-        if enc.resolution_rad > 0:
-            y = np.round(y / enc.resolution_rad) * enc.resolution_rad
-        return np.array(y, dtype=float)
+            noise = self._encoder_rng.normal(0.0, enc.noise_rad, size=self.nq).tolist()
+            y = [v + n for v, n in zip(y, noise, strict=True)]
+        res = enc.resolution_rad
+        if res > 0:
+            try:
+                y = [math.copysign(round(u), u) * res for u in (v / res for v in y)]
+            except (ValueError, OverflowError):  # not finite (diverged): as numpy has it
+                y = (np.round(np.array(y) / res) * res).tolist()
+        return list(y)
 
     def step(self) -> None:
         """Advance one sample (see :meth:`run`)."""
@@ -404,31 +414,33 @@ class Cell(CellCamera):
         torque_mode = pb.TORQUE_CONTROL
         chunks = self._chunks
         underrun: str | None = None
+        encode, advance = self._encode, drives.advance
         for i in range(count):
             k = start + i
             while chunks and k >= chunks[0][0] + len(chunks[0][1]):
                 chunks.popleft()
             if chunks and k >= chunks[0][0]:
-                setpoint = chunks[0][1][k - chunks[0][0]]
-                self._last_setpoint = setpoint
+                first, rows, lists = chunks[0]
+                self._last_setpoint = rows[k - first]
+                setpoint = lists[k - first]
             else:  # realtime underrun: hold position
-                setpoint = self._last_setpoint
+                setpoint = self._last_setpoint.tolist()
                 self._holding = True
                 underrun = (f"setpoint underrun at sample {k}: holding the last setpoint "
                             f"(buffer ended at sample {self._buffer_end})")
             states = get_states(body, joints, physicsClientId=cid)
-            q = np.array([s[0] for s in states])
-            qd = np.array([s[1] for s in states])
+            q = [s[0] for s in states]
+            qd = [s[1] for s in states]
             reading = self._reading
             if record:
                 trace_enc[i] = reading  # type: ignore[index]
                 trace_q[i] = q  # type: ignore[index]
                 trace_r[i] = setpoint  # type: ignore[index]
-            tau = drives.step(setpoint, reading, q, qd)
-            set_control(body, joints, torque_mode, forces=tau.tolist(), physicsClientId=cid)
+            tau = advance(setpoint, reading, q, qd)
+            set_control(body, joints, torque_mode, forces=tau, physicsClientId=cid)
             step_sim(physicsClientId=cid)
             self.sample = k + 1
-            self._reading = self._encode(drives.theta)
+            self._reading = encode(drives.theta_list)
             if realtime:
                 assert self._wall_anchor is not None
                 t0, s0 = self._wall_anchor
@@ -449,7 +461,7 @@ class Cell(CellCamera):
 
     def encoders(self) -> FloatArray:
         """Motor-side joint positions at the current sample (what the encoders read)."""
-        return self._reading.copy()
+        return np.array(self._reading)
 
     def link_positions(self) -> FloatArray:
         """True link-side joint angles at the current sample (truth, for scoring)."""

@@ -29,6 +29,7 @@ below 2, ``omega_max`` being the largest link-side natural frequency of ``M^-1 K
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -112,7 +113,14 @@ def drive_gains(config: DriveConfig, mass_matrix: FloatArray,
 
 
 class JointDrives:
-    """State and step of the drives of all joints (vectorised over joints)."""
+    """State and step of the drives of all joints.
+
+    The per-sample step (:meth:`advance`) works on Python floats, one joint at a time:
+    with six joints a loop of scalar float64 operations is several times faster than
+    two dozen numpy calls on 6-vectors, and gives the same IEEE results (each operation
+    is the same elementwise operation in the same order; nothing is summed across
+    joints). :meth:`step` is the same step on arrays.
+    """
 
     def __init__(self, gains: DriveGains, Ts: float, effects: DriveEffects | None = None,
                  rng: np.random.Generator | None = None) -> None:
@@ -121,17 +129,28 @@ class JointDrives:
         self.Ts = Ts
         self.effects = effects
         g = gains
-        self._a = Ts / g.motor_inertia
-        self._inv_den = 1.0 / (1.0 + self._a * (Ts * g.stiffness + g.damping))
+        a = Ts / g.motor_inertia
+        inv_den = 1.0 / (1.0 + a * (Ts * g.stiffness + g.damping))
         self._use_integral = bool(np.any(g.ki > 0))
         n = len(g.kp)
-        self.theta = np.zeros(n)  #: motor position (link-side units)
-        self.omega = np.zeros(n)  #: motor velocity
-        self.integral = np.zeros(n)  #: integral of the position error (rad s)
-        self.motor_torque = np.zeros(n)
-        self.saturated = np.zeros(n, dtype=bool)
+        self._n = n
+        # the per-joint constants as Python floats for the scalar step
+        self._a = a.tolist()
+        self._inv_den = inv_den.tolist()
+        self._kp, self._kd, self._ki = g.kp.tolist(), g.kd.tolist(), g.ki.tolist()
+        self._limit = np.asarray(g.torque_limit, dtype=float).tolist()
+        self._K, self._D = g.stiffness.tolist(), g.damping.tolist()
+        # the state (link-side units), as Python floats
+        self._theta = [0.0] * n  # motor position
+        self._omega = [0.0] * n  # motor velocity
+        self._integral = [0.0] * n  # integral of the position error (rad s)
+        self._motor_torque = [0.0] * n
+        self._saturated = [False] * n
         #: the friction walk ``v`` per joint (its level is ``friction * max(0, 1 + v)``)
-        self.friction_walk = np.zeros(n)
+        self._walk = [0.0] * n
+        self._walking = False
+        self._draws: list[list[float]] = []  # normal draws of the walk, one row a sample
+        self._draw_next = 0
         if effects is not None:
             if effects.friction.shape != (n,):
                 raise ConfigError(f"drive effects for {effects.friction.shape} joints; the "
@@ -141,13 +160,56 @@ class JointDrives:
             self._walk_a = float(np.exp(-Ts / effects.friction_time_s))
             self._walk_b = effects.friction_variation * float(np.sqrt(1.0 - self._walk_a**2))
             self._rng = rng
-            self._draws = np.empty((0, n))
-            if rng is not None and effects.friction_variation > 0:
+            self._walking = rng is not None and effects.friction_variation > 0
+            if self._walking:
+                assert rng is not None
                 # the walk starts in its stationary distribution
-                self.friction_walk = effects.friction_variation * rng.normal(size=n)
+                self._walk = (effects.friction_variation * rng.normal(size=n)).tolist()
             k_in = effects.inband_ratio * g.stiffness
             self._k_in = k_in
             self._offset = (g.stiffness - k_in) * effects.backlash_half
+            self._friction = effects.friction.tolist()
+            self._backlash_half = float(effects.backlash_half)
+            # the motor step's denominator on either branch of the dead band
+            self._inv_den_in = (1.0 / (1.0 + a * (Ts * k_in + g.damping))).tolist()
+            self._k_in_list = k_in.tolist()
+            self._offset_list = self._offset.tolist()
+
+    # the state as arrays (copies)
+    @property
+    def theta(self) -> FloatArray:
+        """Motor positions (link-side units, rad)."""
+        return np.array(self._theta)
+
+    @property
+    def theta_list(self) -> list[float]:
+        """Motor positions as Python floats (the list itself: do not modify)."""
+        return self._theta
+
+    @property
+    def omega(self) -> FloatArray:
+        """Motor velocities (rad/s)."""
+        return np.array(self._omega)
+
+    @property
+    def integral(self) -> FloatArray:
+        """Integral of the position error (rad s)."""
+        return np.array(self._integral)
+
+    @property
+    def motor_torque(self) -> FloatArray:
+        """The controller's (limited) torques of the last sample (N m)."""
+        return np.array(self._motor_torque)
+
+    @property
+    def saturated(self) -> NDArray[np.bool_]:
+        """Which joints were at their torque limit in the last sample."""
+        return np.array(self._saturated, dtype=bool)
+
+    @property
+    def friction_walk(self) -> FloatArray:
+        """The friction walk ``v`` per joint (its level is ``friction * max(0, 1 + v)``)."""
+        return np.array(self._walk)
 
     def check_stability(self, mass_matrix: FloatArray, where: str) -> float:
         """``omega_max Ts`` of the link-side transmission modes; ConfigError if too big."""
@@ -180,69 +242,117 @@ class JointDrives:
         level: FloatArray = self.effects.friction * np.maximum(0.0, 1.0 + self.friction_walk)
         return level
 
-    def _advance_walk(self) -> None:
-        e = self.effects
-        if e is None or e.friction_variation <= 0 or self._rng is None:
-            return
-        if not len(self._draws):
-            self._draws = self._rng.normal(size=(_DRAW_BLOCK, len(self.gains.kp)))
-        self.friction_walk = self._walk_a * self.friction_walk + self._walk_b * self._draws[0]
-        self._draws = self._draws[1:]
+    def _draw_row(self) -> list[float]:
+        """The next sample's normal draws of the friction walk (blocks of _DRAW_BLOCK)."""
+        if self._draw_next >= len(self._draws):
+            assert self._rng is not None
+            self._draws = self._rng.normal(size=(_DRAW_BLOCK, self._n)).tolist()
+            self._draw_next = 0
+        row = self._draws[self._draw_next]
+        self._draw_next += 1
+        return row
 
     def hold(self, setpoint: FloatArray, link_q: FloatArray, gravity_torque: FloatArray) -> None:
         """Put the drives at rest in the static equilibrium holding ``setpoint``."""
         g = self.gains
-        self.omega[:] = 0.0
+        n = self._n
+        self._omega = [0.0] * n
         if self._use_integral:
-            self.theta[:] = setpoint
-            self.integral[:] = gravity_torque / np.where(g.ki > 0, g.ki, 1.0)
+            self._theta = np.array(setpoint, dtype=float).tolist()
+            self._integral = (gravity_torque / np.where(g.ki > 0, g.ki, 1.0)).tolist()
         else:
-            self.theta[:] = setpoint - gravity_torque / g.kp
-            self.integral[:] = 0.0
-        self.motor_torque[:] = gravity_torque
+            self._theta = (setpoint - gravity_torque / g.kp).tolist()
+            self._integral = [0.0] * n
+        self._motor_torque = np.array(gravity_torque, dtype=float).tolist()
 
     def step(self, setpoint: FloatArray, reading: FloatArray, q: FloatArray,
              qd: FloatArray) -> FloatArray:
         """Advance one sample; returns the transmission torque on the links."""
-        g = self.gains
-        err = setpoint - reading
-        tau = g.kp * err - g.kd * self.omega
-        if self._use_integral:
-            tau += g.ki * self.integral
-        limited = np.minimum(np.maximum(tau, -g.torque_limit), g.torque_limit)
-        self.saturated = limited != tau
-        if self._use_integral:
-            # conditional integration: no windup while the torque is at its limit
-            self.integral += np.where(self.saturated, 0.0, err) * self.Ts
-        self.motor_torque = limited
-        K, D = g.stiffness, g.damping
+        return np.array(self.advance(np.asarray(setpoint, dtype=float).tolist(),
+                                     np.asarray(reading, dtype=float).tolist(),
+                                     np.asarray(q, dtype=float).tolist(),
+                                     np.asarray(qd, dtype=float).tolist()))
+
+    def advance(self, setpoint: Sequence[float], reading: Sequence[float], q: Sequence[float],
+                qd: Sequence[float]) -> list[float]:
+        """:meth:`step` on Python floats: the setpoint, the encoder reading, the link
+        positions and velocities of every joint; returns the transmission torques."""
+        Ts = self.Ts
+        integral = self._integral
+        use_integral = self._use_integral
+        limited: list[float] = []
+        saturated: list[bool] = []
+        for j, (r, y, w, kp, kd, lim) in enumerate(zip(
+                setpoint, reading, self._omega, self._kp, self._kd, self._limit, strict=True)):
+            err = r - y
+            tau = kp * err - kd * w
+            if use_integral:
+                tau = tau + self._ki[j] * integral[j]
+            # np.minimum(np.maximum(tau, -lim), lim), NaN passed through
+            low = -lim
+            t = low if tau < low else tau
+            t = lim if t > lim else t
+            sat = t != tau
+            if use_integral:
+                # conditional integration: no windup while the torque is at its limit
+                integral[j] = integral[j] + (0.0 if sat else err) * Ts
+            limited.append(t)
+            saturated.append(sat)
+        self._motor_torque = limited
+        self._saturated = saturated
         if self.effects is not None:
-            return self._step_effects(limited, q, qd)
-        omega = (self.omega + self._a * (limited - K * (self.theta - q) + D * qd)) * self._inv_den
-        self.theta += self.Ts * omega
-        self.omega = omega
-        tau_link: FloatArray = K * (self.theta - q) + D * (omega - qd)
+            return self._advance_effects(limited, q, qd)
+        theta: list[float] = []
+        omega: list[float] = []
+        tau_link: list[float] = []
+        for th, w, t, qj, qdj, a, inv, K, D in zip(
+                self._theta, self._omega, limited, q, qd, self._a, self._inv_den, self._K,
+                self._D, strict=True):
+            w_new = (w + a * (t - K * (th - qj) + D * qdj)) * inv
+            th_new = th + Ts * w_new
+            theta.append(th_new)
+            omega.append(w_new)
+            tau_link.append(K * (th_new - qj) + D * (w_new - qdj))
+        self._theta = theta
+        self._omega = omega
         return tau_link
 
-    def _step_effects(self, limited: FloatArray, q: FloatArray, qd: FloatArray) -> FloatArray:
+    def _advance_effects(self, limited: list[float], q: Sequence[float],
+                         qd: Sequence[float]) -> list[float]:
         """The motor step with friction and backlash (see the module doc)."""
-        g, e = self.gains, self.effects
-        assert e is not None
-        D = g.damping
-        x0 = self.theta - q
-        if e.backlash_half > 0:
-            inside = np.abs(x0) <= e.backlash_half
-            K = np.where(inside, self._k_in, g.stiffness)
-            offset = np.where(inside, 0.0, np.sign(x0) * self._offset)
-            inv_den = 1.0 / (1.0 + self._a * (self.Ts * K + D))
-        else:
-            K, offset, inv_den = g.stiffness, np.zeros_like(x0), self._inv_den
-        # tau_t = K x - offset on this branch; implicit in the motor velocity
-        free = (self.omega + self._a * (limited - K * x0 + offset + D * qd)) * inv_den
-        stop = self._a * self.friction_level() * inv_den  # what friction takes in a sample
-        omega = np.where(np.abs(free) <= stop, 0.0, free - np.sign(free) * stop)
-        self._advance_walk()
-        self.theta += self.Ts * omega
-        self.omega = omega
-        tau_link: FloatArray = K * (self.theta - q) - offset + D * (omega - qd)
+        Ts = self.Ts
+        h = self._backlash_half
+        backlash = h > 0
+        theta: list[float] = []
+        omega: list[float] = []
+        tau_link: list[float] = []
+        for j, (th, w, t, qj, qdj, a, D, v, friction) in enumerate(zip(
+                self._theta, self._omega, limited, q, qd, self._a, self._D, self._walk,
+                self._friction, strict=True)):
+            x0 = th - qj
+            if backlash:
+                if abs(x0) <= h:
+                    K, offset, inv = self._k_in_list[j], 0.0, self._inv_den_in[j]
+                else:
+                    K, inv = self._K[j], self._inv_den[j]
+                    offset = (1.0 if x0 > 0 else -1.0) * self._offset_list[j]
+            else:
+                K, offset, inv = self._K[j], 0.0, self._inv_den[j]
+            # tau_t = K x - offset on this branch; implicit in the motor velocity
+            free = (w + a * (t - K * x0 + offset + D * qdj)) * inv
+            scale = 1.0 + v
+            level = friction * (0.0 if scale <= 0.0 else scale)
+            stop = a * level * inv  # what friction takes in a sample
+            # sticks if friction can stop it within the sample, else slides against it
+            w_new = 0.0 if abs(free) <= stop else free - (1.0 if free > 0 else -1.0) * stop
+            th_new = th + Ts * w_new
+            theta.append(th_new)
+            omega.append(w_new)
+            tau_link.append(K * (th_new - qj) - offset + D * (w_new - qdj))
+        if self._walking:
+            a_w, b_w = self._walk_a, self._walk_b
+            self._walk = [a_w * v + b_w * n for v, n in zip(self._walk, self._draw_row(),
+                                                             strict=True)]
+        self._theta = theta
+        self._omega = omega
         return tau_link
