@@ -74,7 +74,7 @@ from vision_rc.apps.children import (
 from vision_rc.apps.cli import describe
 from vision_rc.apps.entry import AUTO_ENTRY, EntryLock, claim_entry, free_entry
 from vision_rc.apps.progress import Liveliness, Monitor, follow, nothing_learned
-from vision_rc.apps.report import read_run, summary, write_report
+from vision_rc.apps.report import preload, read_run, summary, write_report
 from vision_rc.config.launch import (
     STOP_ORDER,
     LaunchFile,
@@ -171,6 +171,8 @@ def run(launch: LaunchFile, args: argparse.Namespace, out: Path) -> int:
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+        if memory.started:  # the report's imports while the services stop
+            threading.Thread(target=preload, name="preload", daemon=True).start()
         last = memory.stop()
         if show and last:
             print(f"memory at the end (VmRSS): {memory.line(last)}; every sample in "

@@ -35,7 +35,7 @@ from vision_rc.errors import DecodeError
 from vision_rc.task.schedule import Schedule
 from vision_rc.wire import messages as msg
 
-__all__ = ["RunLog", "Scorer", "main", "read_run", "summary", "write_report"]
+__all__ = ["RunLog", "Scorer", "main", "preload", "read_run", "summary", "write_report"]
 
 FloatArray = NDArray[np.float64]
 
@@ -235,6 +235,19 @@ def _schedule(meta: dict[str, Any]) -> Schedule:
     N = round(float(meta["T"]) / float(meta["Ts"]))
     return Schedule(int(meta["n"]), N, int(meta["degree"]), int(meta["lead_in_knots"]),
                     round(float(meta["Ts"]) * 1e9), int(meta.get("warm_up_knots", 0)))
+
+
+def preload() -> None:
+    """Import what :func:`read_run` and :func:`write_report` need (mcap, matplotlib with
+    the Agg backend, pyplot): launch runs this on a thread while the services stop."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot
+    import mcap.reader  # noqa: F401
+
+    import vision_rc.apps.logread
+    import vision_rc.core.bspline  # noqa: F401
 
 
 def write_report(run: RunLog, png: Path, max_cycles: int | None = None) -> None:
