@@ -139,6 +139,7 @@ def test_bad_arguments_are_reported(tmp_path: Path, capsys) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.long  # the paper's Scenario A, every parameter: a long run
 def test_the_paper_scenario_a_on_the_default_cell() -> None:
     """Fig. 15 path, n = 60, T = 0.5 s, kp = 1: what benchmarks/RESULTS.md reports."""
     result = run_joint(load_cell_config(), 6, seed=0)

@@ -236,6 +236,7 @@ def _joint_run(config_path: Path | None, kp: float, cycles: int) -> tuple[np.nda
 
 
 @pytest.mark.slow
+@pytest.mark.long  # the whole joint-space cell, twice
 def test_the_joint_cell_is_predicted_from_its_learning_cycles(tmp_path: Path) -> None:
     # a robot that repeats itself: the error falls to the encoders' floor over many
     # cycles, so the asymptotic rate can be observed (at Kp = 1 the floor comes by cycle 5)

@@ -21,12 +21,13 @@ import pytest
 from mcap.reader import make_reader
 from scipy.spatial.transform import Rotation
 
+from vision_rc.apps.entry import free_entry
 from vision_rc.config.calib import load_transform
 from vision_rc.config.launch import LaunchFile, load_launch_file
 from vision_rc.transforms import invert, pose_error
 from vision_rc.wire import messages as m
 
-pytestmark = [pytest.mark.faults, pytest.mark.slow]
+pytestmark = [pytest.mark.faults, pytest.mark.slow, pytest.mark.long]  # 13 cycles: a long run
 
 ROOT = Path(__file__).resolve().parents[2]
 SEED, CYCLES, BUMP_CYCLE = 1, 12, 5
@@ -79,7 +80,7 @@ def bumped(tmp_path_factory):
     out = tmp / "bump"
     proc = subprocess.run(
         [sys.executable, "-m", "vision_rc.apps.cli", "launch", str(launch_file), "--quiet",
-         "--cycles", str(CYCLES), "--entry", "tcp/127.0.0.1:17965", "--out", str(out)],
+         "--cycles", str(CYCLES), "--entry", free_entry(), "--out", str(out)],
         cwd=ROOT, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     return out, load_launch_file(launch_file)

@@ -18,6 +18,8 @@ from pathlib import Path
 
 import pytest
 
+from vision_rc.apps.entry import free_entry
+
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 from bench_load import run_cell, short_cell  # noqa: E402 -- the benchmark's own runner
@@ -28,7 +30,8 @@ CYCLES = 6
 
 
 def test_realtime_on_saturated_cores_holds_ramps_back_and_completes(tmp_path):
-    run = run_cell(tmp_path / "loaded", short_cell(tmp_path), port=17891, cycles=CYCLES,
+    port = int(free_entry().rsplit(":", 1)[1])
+    run = run_cell(tmp_path / "loaded", short_cell(tmp_path), port=port, cycles=CYCLES,
                    burn=os.cpu_count() or 2)
     text = (tmp_path / "loaded" / "launch.out").read_text()
     print(f"\n[load] {run}")

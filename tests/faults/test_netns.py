@@ -54,7 +54,7 @@ from test_process_faults import (
 
 from vision_rc.wire import messages as m
 
-pytestmark = pytest.mark.faults
+pytestmark = [pytest.mark.faults, pytest.mark.long]  # a two-host cell, twice: a long run
 
 def _wait_before_close_s(path: Path) -> float:
     """transport/link/tx/queue/congestion_control/block/wait_before_close of a zenoh file

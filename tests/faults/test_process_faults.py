@@ -20,7 +20,7 @@ with a signal once the cell is learning, and checks what the issue asks:
   report`` say which file and what is wrong, ``vision-rc log recover`` keeps what is whole.
 
 Detection latencies are printed (``-s``) and recorded in benchmarks/RESULTS.md.
-Every scenario uses its own entry port (178xx), never 7447. The waits are on the cell's
+Every scenario uses a free entry port of its own, never 7447. The waits are on the cell's
 progress (a new line from launch, a service log or the MCAP growing; ``procs.Progress``),
 failing only after ``STALL_S`` without any: a loaded machine makes them slower, not red.
 """
@@ -44,6 +44,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from vision_rc.apps.entry import free_entry
 from vision_rc.apps.logtools import check_log, recover
 from vision_rc.apps.report import read_run
 from vision_rc.errors import DecodeError
@@ -302,12 +303,13 @@ def report_latency(what: str, seconds: float) -> None:
 
 def test_tracker_stopped_then_killed_learning_freezes_and_resumes(tmp_path, launched):
     out = tmp_path / "run"
+    entry = free_entry()
     run = LaunchRun([str(short_launch_file(tmp_path)), "--cycles",
-                     "24", "--entry", "tcp/127.0.0.1:17871", "--out", str(out)])
+                     "24", "--entry", entry, "--out", str(out)])
     launched.append(run)
     rc_log = out / "logs" / "rc.log"
     run.wait_cycle(1, STALL_S)  # the cell is learning
-    knots = SimKnots("tcp/127.0.0.1:17871")
+    knots = SimKnots(entry)
     launched.append(knots)
 
     # SIGSTOP: the process lives, its zenoh session goes silent; the 1 s lease runs out
@@ -381,8 +383,9 @@ def sim_stopped(tmp_path_factory) -> Iterator[dict]:
     """A cell whose sim is SIGSTOPped for 4 s, SIGCONTed, then SIGKILLed."""
     tmp = tmp_path_factory.mktemp("sim")
     out = tmp / "run"
+    entry = free_entry()
     run = LaunchRun([str(short_launch_file(tmp)), "--cycles", "60", "--entry",
-                     "tcp/127.0.0.1:17872", "--out", str(out)])
+                     entry, "--out", str(out)])
     try:
         run.wait_cycle(0, STALL_S)
         t_stop = time.time()
@@ -444,8 +447,9 @@ def test_a_killed_rc_stops_the_set_safely_and_the_summary_is_written(tmp_path, l
     to follow (it holds, every setpoint it took within the limits), launch stops the set,
     exits 1 naming the rc, and still writes the summary of the complete cycles."""
     out = tmp_path / "run"
+    entry = free_entry()
     run = LaunchRun([str(short_launch_file(tmp_path)), "--cycles", "60", "--entry",
-                     "tcp/127.0.0.1:17876", "--out", str(out)])
+                     entry, "--out", str(out)])
     launched.append(run)
     run.wait_cycle(1, STALL_S)
     os.kill(run.pid("rc"), signal.SIGKILL)
@@ -485,8 +489,9 @@ def test_the_cell_resumes_when_a_stopped_sim_continues(sim_stopped):
 def test_a_killed_recorder_that_may_not_restart_is_named_and_its_log_salvaged(tmp_path,
                                                                               launched):
     out = tmp_path / "run"
+    entry = free_entry()
     run = LaunchRun([str(short_launch_file(tmp_path, fatal=("recorder",))), "--cycles", "60",
-                     "--entry", "tcp/127.0.0.1:17873", "--out", str(out)])
+                     "--entry", entry, "--out", str(out)])
     launched.append(run)
     run.wait_cycle(1, STALL_S)
     t_kill = time.time()
@@ -525,8 +530,9 @@ def test_a_killed_recorder_continues_in_a_new_segment_that_report_reads_with_the
     then ``run-1.mcap``; ``vision-rc report run.mcap`` reads both, and the summary covers
     every cycle of the run."""
     out = tmp_path / "run"
+    entry = free_entry()
     run = LaunchRun([str(short_launch_file(tmp_path)), "--cycles", "8", "--entry",
-                     "tcp/127.0.0.1:17875", "--out", str(out)])
+                     entry, "--out", str(out)])
     launched.append(run)
     run.wait_cycle(1, STALL_S)
     t_kill = time.time()
@@ -582,7 +588,8 @@ def test_a_service_that_keeps_crashing_stops_the_set_with_the_reason(tmp_path):
     launch_file = load_launch_file(short_launch_file(tmp_path), {"service": [
         {"name": "recorder"}, {"name": "sim"}, {"name": "tracker", "args": ["--no-such-option"]},
         {"name": "rc"}]}).write(tmp_path / "crashing.toml")
-    run = LaunchRun([str(launch_file), "--entry", "tcp/127.0.0.1:17877", "--out",
+    entry = free_entry()
+    run = LaunchRun([str(launch_file), "--entry", entry, "--out",
                      str(tmp_path / "run"), "--quiet"])
     try:
         code = run.finish()
@@ -671,7 +678,8 @@ def test_report_refuses_a_corrupt_log_naming_it(damaged, tmp_path):
 
 @pytest.mark.parametrize("which", ["truncated", "corrupt"])
 def test_play_refuses_a_damaged_log_naming_it(damaged, which):
-    proc = _cli("play", str(damaged[which]), "--rate", "0", "--entry", "tcp/127.0.0.1:17874")
+    entry = free_entry()
+    proc = _cli("play", str(damaged[which]), "--rate", "0", "--entry", entry)
     assert proc.returncode != 0
     assert f"{which}.mcap" in proc.stderr and "Traceback" not in proc.stderr
 
@@ -686,11 +694,12 @@ def test_a_realtime_underrun_is_followed_by_a_smooth_reentry(tmp_path, launched)
     a ramp from that setpoint (nothing jumps onto the path: the sim would refuse it), the
     via-points measured off the path are left out, and the cell learns on."""
     out = tmp_path / "run"
+    entry = free_entry()
     run = LaunchRun([str(short_launch_file(tmp_path)), "--mode", "realtime", "--cycles",
-                     "8", "--entry", "tcp/127.0.0.1:17873", "--out", str(out)])
+                     "8", "--entry", entry, "--out", str(out)])
     launched.append(run)
     run.wait_cycle(2, STALL_S)
-    knots = SimKnots("tcp/127.0.0.1:17873")
+    knots = SimKnots(entry)
     launched.append(knots)
     os.kill(run.pid("rc"), signal.SIGSTOP)
     # until the sim holds (it has run past the rc's 2-knot lookahead): 0.2 s of sim time,

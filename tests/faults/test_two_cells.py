@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 from test_process_faults import LaunchRun, launched, short_launch_file  # noqa: F401 -- a fixture
 
-from vision_rc.apps.entry import EntryLock, claim_entry, entry_lock_path
+from vision_rc.apps.entry import EntryLock, claim_entry, entry_lock_path, free_entry
 from vision_rc.config.launch import load_launch_file
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -25,7 +25,7 @@ from procs import STALL_S, run_watched  # noqa: E402 -- the shared process-test 
 
 pytestmark = [pytest.mark.faults, pytest.mark.timeout(3600)]
 
-ENTRY = "tcp/127.0.0.1:17881"
+ENTRY = free_entry()
 
 
 def test_a_second_launch_on_a_taken_entry_refuses_naming_the_running_cell(

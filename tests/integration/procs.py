@@ -1,9 +1,10 @@
 """Helpers for tests that start real processes on loopback zenoh (scouting off).
 
-Every test uses its own port (not 7447) so the tests neither collide with each other
-nor with a demo running on the same machine. A test waits on the progress its cell
-reports (:class:`Progress`, :func:`wait_exit`), never on a fixed wall-clock budget: a
-slow machine makes it slower, not red.
+Every test uses a free port of its own (:func:`free_port`, never 7447) so the tests
+neither collide with each other (they run in parallel) nor with a demo on the same
+machine. A test waits on the progress its cell reports (:class:`Progress`,
+:func:`wait_exit`), never on a fixed wall-clock budget: a slow machine makes it slower,
+not red.
 """
 
 from __future__ import annotations
@@ -17,7 +18,14 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from vision_rc.apps.entry import free_entry
+
 ROOT = Path(__file__).resolve().parents[2]
+
+
+def free_port() -> int:
+    """A loopback port nothing listens on now (tests run in parallel: none has a fixed one)."""
+    return int(free_entry().rsplit(":", 1)[1])
 DATA = ROOT / "tests" / "data"
 
 

@@ -13,7 +13,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
-from procs import DATA, ROOT, Output, Progress, run_watched, vision_rc, wait_exit
+from procs import DATA, ROOT, Output, Progress, free_port, run_watched, vision_rc, wait_exit
 
 from vision_rc.apps.report import read_run
 from vision_rc.config.launch import load_launch_file
@@ -32,7 +32,7 @@ def _launch(tmp_path, port, *extra, name="run"):
 
 
 def test_cell_learns_over_two_cycles_and_logs_every_topic(tmp_path):
-    proc, out = _launch(tmp_path, 17801, "--cycles", "2", "--summary",
+    proc, out = _launch(tmp_path, free_port(), "--cycles", "2", "--summary",
                         str(tmp_path / "copy.json"))
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "exit codes {'recorder': 0, 'sim': 0, 'tracker': 0, 'rc': 0}" in proc.stdout
@@ -80,8 +80,9 @@ def test_cell_learns_over_two_cycles_and_logs_every_topic(tmp_path):
 
 
 def test_same_seed_same_summary(tmp_path):
-    first, out1 = _launch(tmp_path, 17802, "--cycles", "2", "--quiet", name="a")
-    second, out2 = _launch(tmp_path, 17802, "--cycles", "2", "--quiet", name="b")
+    port = free_port()
+    first, out1 = _launch(tmp_path, port, "--cycles", "2", "--quiet", name="a")
+    second, out2 = _launch(tmp_path, port, "--cycles", "2", "--quiet", name="b")
     assert first.returncode == 0 and second.returncode == 0, first.stderr + second.stderr
     assert (out1 / "summary.json").read_text() == (out2 / "summary.json").read_text()
 
@@ -89,7 +90,7 @@ def test_same_seed_same_summary(tmp_path):
 def test_sigint_stops_the_set_in_order_and_exits_0(tmp_path, processes):
     out = tmp_path / "run"
     proc = vision_rc("launch", str(ROOT / "services" / "cell.toml"), *SHORT, "--cycles", "100",
-                     "--entry", "tcp/127.0.0.1:17803", "--out", str(out), text=True,
+                     "--entry", f"tcp/127.0.0.1:{free_port()}", "--out", str(out), text=True,
                      stderr=subprocess.DEVNULL)
     processes.append(proc)
     lines = []
@@ -119,8 +120,8 @@ def test_a_dead_required_service_stops_the_rest_and_is_named(tmp_path):
     launch_file = load_launch_file(DATA / "record.toml", {"service": [
         {"name": "recorder"}, {"name": "sim"}, {"name": "tracker", "args": ["--no-such-option"]},
         {"name": "rc"}]}).write(tmp_path / "broken.toml")
-    proc = run_watched(["launch", str(launch_file), "--entry", "tcp/127.0.0.1:17804", "--out",
-                        str(tmp_path / "run"), "--quiet"], tmp_path / "run")
+    proc = run_watched(["launch", str(launch_file), "--entry", f"tcp/127.0.0.1:{free_port()}",
+                        "--out", str(tmp_path / "run"), "--quiet"], tmp_path / "run")
     assert proc.returncode == 1
     # restartable by default: restarted 3 times, then the set stops with the reason
     assert "tracker exited with 2; restarting it (3/3)" in proc.stderr
@@ -130,7 +131,7 @@ def test_a_dead_required_service_stops_the_rest_and_is_named(tmp_path):
 
 
 def test_realtime_mode_keeps_pace_and_learns(tmp_path):
-    proc, out = _launch(tmp_path, 17808, "--cycles", "2", "--mode", "realtime")
+    proc, out = _launch(tmp_path, free_port(), "--cycles", "2", "--mode", "realtime")
     assert proc.returncode == 0, proc.stdout + proc.stderr
     summary = json.loads((out / "summary.json").read_text())
     before, after = (c["true"]["knot_pos_rms"] for c in summary["cycles"])
@@ -162,7 +163,7 @@ def test_tracker_killed_mid_run_is_restarted_by_default_and_learning_resumes(tmp
         {"name": "rc"}]}).write(tmp_path / "restart.toml")
     out = tmp_path / "run"
     proc = vision_rc("launch", str(launch_file), "--cycles", "8", "--entry",
-                     "tcp/127.0.0.1:17809", "--out", str(out), text=True)
+                     f"tcp/127.0.0.1:{free_port()}", "--out", str(out), text=True)
     processes.append(proc)
     lines = []
     for line in proc.stdout:

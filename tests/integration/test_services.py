@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 import pytest
-from procs import DATA, ROOT, vision_rc
+from procs import DATA, ROOT, free_port, vision_rc
 
 from vision_rc.apps.logtools import recover
 from vision_rc.apps.report import read_run
@@ -23,7 +23,7 @@ def _wait_alive(transport, service, proc, timeout=120.0):
 
 
 def test_service_exits_0_on_sigint(processes):
-    port = 17805
+    port = free_port()
     with ZenohTransport(TransportConfig(entry=f"tcp/127.0.0.1:{port}")) as transport:
         proc = vision_rc("service", "sim", "--entry", f"tcp/127.0.0.1:{port}", "--insecure")
         processes.append(proc)
@@ -45,7 +45,7 @@ def test_bad_configuration_exits_2_naming_the_field(tmp_path):
 
 
 def test_recorder_killed_loses_at_most_a_flush_and_recovers(tmp_path, processes):
-    port = 17806
+    port = free_port()
     mcap = tmp_path / "run.mcap"
     entry = f"tcp/127.0.0.1:{port}"
     with ZenohTransport(TransportConfig(entry=entry)) as transport:
@@ -85,7 +85,7 @@ def test_replay_through_play_into_the_tracker(processes):
 
     from procs import AGREE_POS_M, AGREE_ROT_RAD, POS_TOL_M, ROT_TOL_RAD
 
-    port = 17807
+    port = free_port()
     entry = f"tcp/127.0.0.1:{port}"
     expected = json.loads((DATA / "cell_n12.expected.json").read_text())
     n = expected["n"]

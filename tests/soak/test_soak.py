@@ -25,7 +25,7 @@ from vision_rc.config.launch import load_launch_file
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tests" / "integration"))
-from procs import DATA, run_watched  # noqa: E402 -- the shared process-test helpers
+from procs import DATA, free_port, run_watched  # noqa: E402 -- the shared process-test helpers
 
 pytestmark = [pytest.mark.slow, pytest.mark.long, pytest.mark.integration,
               pytest.mark.timeout(7200)]
@@ -55,7 +55,7 @@ def test_a_200_cycle_soak_keeps_every_service_flat_and_the_log_valid(tmp_path):
         tmp_path / "cell.toml")
     out = tmp_path / "run"
     proc = run_watched(["launch", str(launch_file), "--cycles", str(CYCLES), "--entry",
-                        "tcp/127.0.0.1:17890", "--out", str(out)], out)
+                        f"tcp/127.0.0.1:{free_port()}", "--out", str(out)], out)
     text = proc.stdout + proc.stderr
     assert proc.returncode == 0, text[-5000:]
     assert "exit codes {'recorder': 0, 'sim': 0, 'tracker': 0, 'rc': 0}" in text

@@ -8,6 +8,7 @@ import threading
 
 import pytest
 
+from vision_rc.apps.entry import free_entry
 from vision_rc.errors import ConfigError
 from vision_rc.wire import messages as m
 from vision_rc.wire.transport import (
@@ -17,7 +18,8 @@ from vision_rc.wire.transport import (
     zenoh_config,
 )
 
-PORT = 17611  # distinct from 7447 (a running demo) and from the other test files
+#: not 7447 (a running demo), nor any other test's (the tests run in parallel)
+PORT = int(free_entry().rsplit(":", 1)[1])
 
 
 @pytest.fixture(params=["memory", "zenoh"])

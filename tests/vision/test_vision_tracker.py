@@ -72,14 +72,16 @@ def test_accuracy_at_1_to_1p5_m_with_depth_fusion(scene):
     assert np.sqrt(np.mean(np.square(range_fused))) < 0.5 * np.sqrt(np.mean(np.square(range_pnp)))
 
 
-def test_no_flips_over_rendered_poses_including_fronto_parallel(scene):
-    """CI part of the flip check (the benchmark runs 1000): half the poses within 10 deg
-    of fronto-parallel, where the two IPPE solutions are hardest to tell apart."""
+@pytest.mark.parametrize("poses", [50, pytest.param(200, marks=pytest.mark.long)])
+def test_no_flips_over_rendered_poses_including_fronto_parallel(scene, poses):
+    """CI part of the flip check (the benchmark runs 1000; 200 poses in the long run):
+    half the poses within 10 deg of fronto-parallel, where the two IPPE solutions are
+    hardest to tell apart."""
     rng = np.random.default_rng(2)
     tracker = Tracker(TrackerConfig(marker=SPEC))
     worst = 0.0
     refused = 0
-    for k in range(200):
+    for k in range(poses):
         tilt = rng.uniform(0, 10) if k % 2 else rng.uniform(0, 60)
         truth = scene.random_pose(rng, rng.uniform(1.0, 1.5), tilt)
         result = tracker.process(scene.render(truth, stamp_ns=k * 10**9))
@@ -88,9 +90,9 @@ def test_no_flips_over_rendered_poses_including_fronto_parallel(scene):
             continue
         worst = max(worst, _errors(truth, result.camera_T_marker)[1])
     assert worst < 5.0, f"worst orientation error {worst:.2f} deg"
-    assert refused <= 2
-    assert tracker.counters["frames"] == 200
-    assert tracker.counters["accepted"] == 200 - refused
+    assert refused <= poses // 100
+    assert tracker.counters["frames"] == poses
+    assert tracker.counters["accepted"] == poses - refused
 
 
 def test_via_error_is_in_the_base_frame_through_the_nominal_calibration(scene):
