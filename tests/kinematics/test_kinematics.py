@@ -116,6 +116,23 @@ def test_bad_inputs_are_refused() -> None:
         ik.step(2.0 * robot.fk(np.zeros(6) + 0.1))  # not a rotation
 
 
+def test_streaming_ik_refuses_every_target_that_is_not_a_finite_rigid_transform() -> None:
+    robot = RobotModel(ARM6, "flange")
+    q = np.zeros(6) + 0.1
+    ik = StreamingIK(robot, q, 1e-3)
+    good = robot.fk(q)
+    for row, col, value in ((0, 3, np.inf), (1, 3, np.nan), (3, 0, 1e-9), (3, 3, 2.0),
+                            (2, 2, np.inf), (1, 0, good[1, 0] + 1e-3)):
+        bad = good.copy()
+        bad[row, col] = value
+        with pytest.raises(ShapeError, match="rigid"):
+            ik.step(bad)
+    with pytest.raises(ShapeError, match="shape"):
+        ik.step(good[:3])
+    assert np.array_equal(ik.q, q)  # nothing refused moved it
+    assert np.allclose(ik.step(good), q)  # and the pose itself is taken
+
+
 def _circle(robot: RobotModel, q0: np.ndarray, samples: int, radius: float) -> np.ndarray:
     T0 = robot.fk(q0)
     t = np.linspace(0, 2 * np.pi, samples)

@@ -66,6 +66,8 @@ class _Solver:
         self.robot = robot
         self.options = options
         self.model, self.data, self.frame = robot.model, robot.data, robot.flange_frame
+        #: the flange placement in ``data`` (a reference: it follows every update)
+        self.oMf = robot.data.oMf[robot.flange_frame]
         self.lower, self.upper = robot.limits.lower, robot.limits.upper
         self.redundant = robot.nq > 6
         self.posture = (0.5 * (self.lower + self.upper) if posture is None
@@ -78,28 +80,29 @@ class _Solver:
         self.iterations = 0  # of the last solve
 
     def solve(self, target: pin.SE3, q0: FloatArray, max_iterations: int) -> FloatArray:
+        # ndarray.dot rather than @ on these 6-vectors and 6 x 6 matrices: the same BLAS
+        # products (bit for bit), at half the call overhead
         opts = self.options
-        model, data, frame = self.model, self.data, self.frame
+        model, data, frame, oMf = self.model, self.data, self.frame, self.oMf
         inv_tol = self.inv_tol
         q = q0
-        e = np.full(6, np.inf)
         for it in range(max_iterations + 1):
             pin.computeJointJacobians(model, data, q)  # also the joint placements
             pin.updateFramePlacement(model, data, frame)
-            e = pin.log6(data.oMf[frame].actInv(target)).vector
+            e = pin.log6(oMf.actInv(target)).vector
             scaled = e * inv_tol
-            if scaled @ scaled <= 1.0:
+            if scaled.dot(scaled) <= 1.0:
                 self.iterations = it
                 return q
             if it == max_iterations:
                 break
             J = pin.getFrameJacobian(model, data, frame, pin.LOCAL)
-            JJt = J @ J.T
+            JJt = J.dot(J.T)
             JJt += self.damping2_eye
             _, x, info = dposv(JJt, e)
             if info != 0:  # cannot happen with damping > 0; keep the general path honest
                 x = np.linalg.solve(JJt, e)
-            dq = J.T @ x
+            dq = J.T.dot(x)
             if self.redundant:
                 # exact (undamped) null-space projector, so the posture pull cannot leak
                 # into the task; skipped where J J^T is singular
@@ -128,24 +131,27 @@ def _se3(target: ArrayLike, name: str = "target") -> pin.SE3:
 
 
 def _se3_fast(target: ArrayLike, name: str) -> pin.SE3:
-    # the streaming path: the checks of as_transform at a fraction of the cost (NaN and
-    # inf fail the comparisons, R R^T - I is checked in the Frobenius norm)
+    # the streaming path: the checks of as_transform at a fraction of the cost, on Python
+    # floats (NaN and inf fail the comparisons; R R^T - I is checked in the Frobenius
+    # norm, ||t|| below 1e6 m)
     arr = np.asarray(target, dtype=float)
     if arr.shape != (4, 4):
         raise ShapeError(f"{name} must have shape (4, 4), got {arr.shape}")
-    R = arr[:3, :3]
-    g = (R @ R.T).ravel() - _EYE3_FLAT
-    t = arr[:3, 3]
-    row = arr[3]
-    if not (g @ g < 1e-12 and t @ t < 1e12 and row[3] == 1.0 and row[0] == 0.0
-            and row[1] == 0.0 and row[2] == 0.0):
+    (a0, a1, a2, x), (b0, b1, b2, y), (c0, c1, c2, z), row = arr.tolist()
+    aa = a0 * a0 + a1 * a1 + a2 * a2 - 1.0
+    bb = b0 * b0 + b1 * b1 + b2 * b2 - 1.0
+    cc = c0 * c0 + c1 * c1 + c2 * c2 - 1.0
+    ab = a0 * b0 + a1 * b1 + a2 * b2
+    ac = a0 * c0 + a1 * c1 + a2 * c2
+    bc = b0 * c0 + b1 * c1 + b2 * c2
+    off = aa * aa + bb * bb + cc * cc + 2.0 * (ab * ab + ac * ac + bc * bc)
+    if not (off < 1e-12 and x * x + y * y + z * z < 1e12 and row == _LAST_ROW):
         raise ShapeError(f"{name} is not a finite rigid transform (orthonormal R, last row "
                          "[0 0 0 1])")
     return pin.SE3(arr)
 
 
-_EYE3_FLAT = np.eye(3).ravel()
-_LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
+_LAST_ROW = [0.0, 0.0, 0.0, 1.0]
 
 
 def solve_ik(robot: RobotModel, base_T_flange: ArrayLike, seed: ArrayLike,
