@@ -94,7 +94,7 @@ if TYPE_CHECKING:  # pybullet is imported when the cell is made, not here
     from vision_rc.sim.cell import CameraFaults, Cell
     from vision_rc.vision.frames import RGBDFrame
 
-__all__ = ["SimService", "desired_task_path", "main", "run"]
+__all__ = ["SimService", "desired_task_path", "largest_angle", "main", "run"]
 
 log = logging.getLogger(__name__)
 
@@ -105,6 +105,17 @@ def desired_task_path(task: Task, degree: int, N: int) -> FloatArray:
     """One period of the desired marker positions in the task frame, ``(n N, 3)``."""
     positions = task.task_T_marker[:, :3, 3]
     return sample_periodic(periodic_control_points(positions, degree), degree, N)
+
+
+def largest_angle(rotations: Sequence[FloatArray], floor: float = 0.0) -> float:
+    """``max(floor, |rotvec(R)|, ...)`` over the rotation matrices ``rotations``, taken in
+    order as a running ``max``; their rotation vectors come from one scipy call, each
+    the same as on its own (scipy's cost is mostly per call)."""
+    largest = floor
+    if len(rotations):
+        for rotvec in Rotation.from_matrix(np.array(rotations)).as_rotvec():
+            largest = max(largest, float(np.linalg.norm(rotvec)))
+    return largest
 
 
 #: while it waits for setpoints (lockstep) the sim repeats its status this often (s)
@@ -366,21 +377,12 @@ class SimService:
             c, v, e, pmax, rmax = self._span
             self._span = (c, v, e, max(pmax, pos), rmax)
 
-    def _span_rotation_max(self, rmax: float) -> float:
-        """``rmax`` and the largest rotation angle of the span's rotations so far (their
-        rotation vectors in one batch: each the same as it would be on its own)."""
-        if self._span_rotations:
-            rotvecs = Rotation.from_matrix(np.array(self._span_rotations)).as_rotvec()
-            for rotvec in rotvecs:
-                rmax = max(rmax, float(np.linalg.norm(rotvec)))
-            self._span_rotations = []
-        return rmax
-
     def _close_span(self) -> None:
         if self._span is None:
             return
         cycle, via, error, pmax, rmax = self._span
-        rmax = self._span_rotation_max(rmax)
+        rmax = largest_angle(self._span_rotations, rmax)
+        self._span_rotations = []
         stamp = self.schedule.via_sample(cycle, via) * self.schedule.Ts_ns
         self.pub[msg.TRUTH_ERROR].put(
             msg.TruthError(stamp, cycle, via, error, pmax, rmax).encode())

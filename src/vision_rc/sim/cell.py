@@ -64,13 +64,24 @@ from vision_rc.wire.status import Mode
 if TYPE_CHECKING:
     from vision_rc.sim.renderer import CameraNoise
 
-__all__ = ["CameraFaults", "Cell", "CellTrace", "CellTruth", "SetpointError"]
+__all__ = ["CameraFaults", "Cell", "CellTrace", "CellTruth", "SetpointError", "quantise"]
 
 FloatArray = NDArray[np.float64]
 
 #: after a realtime underrun, how far (rad) the first setpoint of a chunk resuming the
 #: stream may be from the held one (the rc's re-entry starts exactly there)
 RESUME_TOLERANCE_RAD = 1e-9
+
+
+def quantise(values: list[float], resolution: float) -> list[float]:
+    """``np.round(values / resolution) * resolution`` on Python floats, bit for bit (round
+    half to even; a zero keeps the sign of its quotient, as ``np.round`` gives it)."""
+    copysign = math.copysign
+    try:
+        return [copysign(round(u), u) * resolution for v in values for u in (v / resolution,)]
+    except (ValueError, OverflowError):  # not finite (diverged): as numpy has it
+        out: list[float] = (np.round(np.array(values) / resolution) * resolution).tolist()
+        return out
 
 
 class Cell(CellCamera):
@@ -364,19 +375,14 @@ class Cell(CellCamera):
 
     def _encode(self, theta: list[float]) -> list[float]:
         """The encoder readings of motor positions ``theta`` (Python floats): noise, then
-        the quantisation ``np.round(y / res) * res`` done per joint (round half to even,
-        the sign of a zero kept, as ``np.round`` gives it)."""
+        the quantisation (:func:`quantise`)."""
         enc = self.config.encoder
         y = theta
         if enc.noise_rad > 0:
             noise = self._encoder_rng.normal(0.0, enc.noise_rad, size=self.nq).tolist()
             y = [v + n for v, n in zip(y, noise, strict=True)]
-        res = enc.resolution_rad
-        if res > 0:
-            try:
-                y = [math.copysign(round(u), u) * res for u in (v / res for v in y)]
-            except (ValueError, OverflowError):  # not finite (diverged): as numpy has it
-                y = (np.round(np.array(y) / res) * res).tolist()
+        if enc.resolution_rad > 0:
+            return quantise(y, enc.resolution_rad)
         return list(y)
 
     def step(self) -> None:

@@ -168,12 +168,16 @@ class JointDrives:
             k_in = effects.inband_ratio * g.stiffness
             self._k_in = k_in
             self._offset = (g.stiffness - k_in) * effects.backlash_half
-            self._friction = effects.friction.tolist()
+            inv_den_in = 1.0 / (1.0 + a * (Ts * k_in + g.damping))
+            # per joint: the branch outside the dead band, the one inside it, the friction
+            self._effect_consts = list(zip(
+                self._K, inv_den.tolist(), self._offset.tolist(), k_in.tolist(),
+                inv_den_in.tolist(), effects.friction.tolist(), strict=True))
             self._backlash_half = float(effects.backlash_half)
-            # the motor step's denominator on either branch of the dead band
-            self._inv_den_in = (1.0 / (1.0 + a * (Ts * k_in + g.damping))).tolist()
-            self._k_in_list = k_in.tolist()
-            self._offset_list = self._offset.tolist()
+        #: per joint: the controller's, then the motor's constants
+        self._consts = list(zip(self._kp, self._kd, self._ki, self._limit,
+                                [-x for x in self._limit], self._a, self._K, self._D,
+                                self._inv_den, strict=True))
 
     # the state as arrays (copies)
     @property
@@ -276,68 +280,81 @@ class JointDrives:
     def advance(self, setpoint: Sequence[float], reading: Sequence[float], q: Sequence[float],
                 qd: Sequence[float]) -> list[float]:
         """:meth:`step` on Python floats: the setpoint, the encoder reading, the link
-        positions and velocities of every joint; returns the transmission torques."""
+        positions and velocities of every joint; returns the transmission torques.
+
+        Per joint, in the order of the vectorised step: the controller (``err``, ``tau``,
+        the limit as ``np.minimum(np.maximum(tau, -lim), lim)`` does it, NaN passed
+        through, the conditional integral), then the motor against the transmission.
+        """
+        if self.effects is not None:
+            return self._advance_effects(setpoint, reading, q, qd)
         Ts = self.Ts
-        integral = self._integral
         use_integral = self._use_integral
+        theta: list[float] = []
+        omega: list[float] = []
+        integral: list[float] = []
         limited: list[float] = []
         saturated: list[bool] = []
-        for j, (r, y, w, kp, kd, lim) in enumerate(zip(
-                setpoint, reading, self._omega, self._kp, self._kd, self._limit, strict=True)):
+        tau_link: list[float] = []
+        for r, y, w, th, integ, qj, qdj, (kp, kd, ki, lim, low, a, K, D, inv) in zip(
+                setpoint, reading, self._omega, self._theta, self._integral, q, qd,
+                self._consts, strict=True):
             err = r - y
             tau = kp * err - kd * w
             if use_integral:
-                tau = tau + self._ki[j] * integral[j]
-            # np.minimum(np.maximum(tau, -lim), lim), NaN passed through
-            low = -lim
+                tau = tau + ki * integ
             t = low if tau < low else tau
             t = lim if t > lim else t
             sat = t != tau
             if use_integral:
                 # conditional integration: no windup while the torque is at its limit
-                integral[j] = integral[j] + (0.0 if sat else err) * Ts
-            limited.append(t)
-            saturated.append(sat)
-        self._motor_torque = limited
-        self._saturated = saturated
-        if self.effects is not None:
-            return self._advance_effects(limited, q, qd)
-        theta: list[float] = []
-        omega: list[float] = []
-        tau_link: list[float] = []
-        for th, w, t, qj, qdj, a, inv, K, D in zip(
-                self._theta, self._omega, limited, q, qd, self._a, self._inv_den, self._K,
-                self._D, strict=True):
+                integ = integ + (0.0 if sat else err) * Ts
             w_new = (w + a * (t - K * (th - qj) + D * qdj)) * inv
             th_new = th + Ts * w_new
             theta.append(th_new)
             omega.append(w_new)
+            integral.append(integ)
+            limited.append(t)
+            saturated.append(sat)
             tau_link.append(K * (th_new - qj) + D * (w_new - qdj))
-        self._theta = theta
-        self._omega = omega
+        self._theta, self._omega, self._integral = theta, omega, integral
+        self._motor_torque, self._saturated = limited, saturated
         return tau_link
 
-    def _advance_effects(self, limited: list[float], q: Sequence[float],
-                         qd: Sequence[float]) -> list[float]:
-        """The motor step with friction and backlash (see the module doc)."""
+    def _advance_effects(self, setpoint: Sequence[float], reading: Sequence[float],
+                         q: Sequence[float], qd: Sequence[float]) -> list[float]:
+        """:meth:`advance` with friction and backlash (see the module doc)."""
         Ts = self.Ts
+        use_integral = self._use_integral
         h = self._backlash_half
         backlash = h > 0
         theta: list[float] = []
         omega: list[float] = []
+        integral: list[float] = []
+        limited: list[float] = []
+        saturated: list[bool] = []
         tau_link: list[float] = []
-        for j, (th, w, t, qj, qdj, a, D, v, friction) in enumerate(zip(
-                self._theta, self._omega, limited, q, qd, self._a, self._D, self._walk,
-                self._friction, strict=True)):
+        for (r, y, w, th, integ, v, qj, qdj, (kp, kd, ki, lim, low, a, _, D, _),
+             (K_out, inv_out, offset_out, K_in, inv_in, friction)) in zip(
+                setpoint, reading, self._omega, self._theta, self._integral, self._walk, q,
+                qd, self._consts, self._effect_consts, strict=True):
+            err = r - y
+            tau = kp * err - kd * w
+            if use_integral:
+                tau = tau + ki * integ
+            t = low if tau < low else tau
+            t = lim if t > lim else t
+            sat = t != tau
+            if use_integral:
+                # conditional integration: no windup while the torque is at its limit
+                integ = integ + (0.0 if sat else err) * Ts
             x0 = th - qj
-            if backlash:
-                if abs(x0) <= h:
-                    K, offset, inv = self._k_in_list[j], 0.0, self._inv_den_in[j]
-                else:
-                    K, inv = self._K[j], self._inv_den[j]
-                    offset = (1.0 if x0 > 0 else -1.0) * self._offset_list[j]
+            if backlash and abs(x0) <= h:
+                K, offset, inv = K_in, 0.0, inv_in
+            elif backlash:
+                K, offset, inv = K_out, (1.0 if x0 > 0 else -1.0) * offset_out, inv_out
             else:
-                K, offset, inv = self._K[j], 0.0, self._inv_den[j]
+                K, offset, inv = K_out, 0.0, inv_out
             # tau_t = K x - offset on this branch; implicit in the motor velocity
             free = (w + a * (t - K * x0 + offset + D * qdj)) * inv
             scale = 1.0 + v
@@ -348,11 +365,14 @@ class JointDrives:
             th_new = th + Ts * w_new
             theta.append(th_new)
             omega.append(w_new)
+            integral.append(integ)
+            limited.append(t)
+            saturated.append(sat)
             tau_link.append(K * (th_new - qj) - offset + D * (w_new - qdj))
         if self._walking:
             a_w, b_w = self._walk_a, self._walk_b
             self._walk = [a_w * v + b_w * n for v, n in zip(self._walk, self._draw_row(),
                                                              strict=True)]
-        self._theta = theta
-        self._omega = omega
+        self._theta, self._omega, self._integral = theta, omega, integral
+        self._motor_torque, self._saturated = limited, saturated
         return tau_link

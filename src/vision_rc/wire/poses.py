@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from scipy.spatial.transform import Rotation
@@ -67,11 +68,13 @@ class Transforms:
 
     def encode(self) -> bytes:
         msg = FrameTransforms()
-        for tf in self.transforms:
+        Ts = [as_transform_arg(tf.T, f"{tf.parent}_T_{tf.child}") for tf in self.transforms]
+        # every edge's quaternion in one call (each the same as on its own; scipy's cost
+        # is mostly per call)
+        quats = Rotation.from_matrix(np.array([T[:3, :3] for T in Ts])).as_quat() if Ts else ()
+        for tf, T, quat in zip(self.transforms, Ts, quats, strict=True):
             entry = msg.transforms.add(parent_frame_id=tf.parent, child_frame_id=tf.child)
             stamp_to_proto(self.stamp_ns, entry.timestamp)
-            T = as_transform_arg(tf.T, f"{tf.parent}_T_{tf.child}")
-            quat = Rotation.from_matrix(T[:3, :3]).as_quat()
             entry.translation.x, entry.translation.y, entry.translation.z = (
                 float(v) for v in T[:3, 3])
             r = entry.rotation
