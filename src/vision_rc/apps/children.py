@@ -9,6 +9,7 @@ Used by :mod:`vision_rc.apps.launch`.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import re
@@ -26,15 +27,17 @@ from vision_rc.apps.logtools import crashed_name, recover, segment_name
 from vision_rc.config.launch import (
     ServiceSpec,
 )
-from vision_rc.services.base import PARENT_PID_ENV
+from vision_rc.services.base import PARENT_PID_ENV, START_GATE_ENV
 
-__all__ = ["RESTART_LIMIT", "RESTART_WINDOW_S", "STOP_GRACE_S", "Child", "MemoryWatch",
-           "first_dead", "mcap_out", "restart", "salvage"]
+__all__ = ["ABORT_GRACE_S", "RESTART_LIMIT", "RESTART_WINDOW_S", "STOP_GRACE_S", "Child",
+           "MemoryWatch", "first_dead", "mcap_out", "restart", "salvage"]
 
 log = logging.getLogger("vision_rc.apps.launch")
 
 #: seconds a service gets to exit after SIGINT before it is killed
 STOP_GRACE_S = 30.0
+#: seconds a gated process gets to reach its gate and exit when launch aborts it
+ABORT_GRACE_S = 5.0
 @dataclass
 class Child:
     """One service process."""
@@ -48,15 +51,45 @@ class Child:
     killed: bool = False
     extra: dict[str, Any] = field(default_factory=dict)
 
-    def start(self) -> None:
+    def start(self, gated: bool = False) -> None:
+        """Start the process; ``gated``: it imports its modules and waits for
+        :meth:`release` before it starts the service (apps.service)."""
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         self.log_file = open(self.log_path, "wb")  # noqa: SIM115 -- closed in stop()
         # the service stops (SIGTERM, as on a Ctrl-C) if launch itself dies without
         # stopping it (services.base.stop_with_parent)
         env = dict(os.environ, PYTHONUNBUFFERED="1", **{PARENT_PID_ENV: str(os.getpid())})
+        if gated:
+            env[START_GATE_ENV] = "1"
         # own session: a Ctrl-C in the terminal reaches launch only, which stops in order
         self.proc = subprocess.Popen(self.argv, stdout=self.log_file, stderr=subprocess.STDOUT,
-                                     stdin=subprocess.DEVNULL, env=env, start_new_session=True)
+                                     stdin=subprocess.PIPE if gated else subprocess.DEVNULL,
+                                     env=env, start_new_session=True)
+
+    def release(self) -> None:
+        """Let a gated process start its service."""
+        self._close_gate(b"go\n")
+
+    def abort(self) -> None:
+        """End a gated process before it started its service: it exits 2 when it reaches
+        its gate (killed if that takes more than :data:`ABORT_GRACE_S`)."""
+        self._close_gate(b"")
+        if self.proc is None:
+            return
+        try:
+            self.proc.wait(ABORT_GRACE_S)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+
+    def _close_gate(self, word: bytes) -> None:
+        stdin = self.proc.stdin if self.proc is not None else None
+        if stdin is None:
+            return
+        with contextlib.suppress(OSError):  # it died already: launch sees that as any death
+            stdin.write(word)
+        with contextlib.suppress(OSError):
+            stdin.close()
 
     def poll(self) -> int | None:
         if self.proc is None:

@@ -3,16 +3,24 @@
 Each subcommand lives in its own module with a ``main(argv) -> int``; it is imported
 only when it is called, so ``vision-rc detect`` never pays for pybullet and
 ``vision-rc bench servo`` never pays for OpenCV.
+
+``vision-rc demo`` and ``vision-rc launch`` run as the console script end with
+:func:`exit_now` once their ``main`` has returned (everything written, every service
+stopped, the entry lock released): the interpreter's teardown of zenoh, matplotlib,
+pinocchio and the rest is skipped (0.4 s).
 """
 
 from __future__ import annotations
 
+import contextlib
 import importlib
+import logging
+import os
 import re
 import sys
 from collections.abc import Sequence
 
-__all__ = ["COMMANDS", "describe", "main"]
+__all__ = ["COMMANDS", "EXIT_AT_ONCE", "describe", "exit_now", "main"]
 
 #: subcommand -> (module with ``main(argv) -> int``, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -30,6 +38,20 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "adapter": ("vision_rc.apps.adapter",
                 "robot-adapter contract: check a live adapter, serve the reference one"),
 }
+
+
+#: the subcommands that end with :func:`exit_now` when run as the console script
+EXIT_AT_ONCE = frozenset({"demo", "launch"})
+
+
+def exit_now(code: int) -> None:
+    """Flush the log and the standard streams, then end the process without the
+    interpreter's teardown (for a process whose work is all done and closed)."""
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(OSError, ValueError):
+            stream.flush()
+    os._exit(code)
 
 
 #: reST roles with an explicit title (``:func:`title <target>```) and without one
@@ -89,6 +111,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 2
         raise
     result: int = module.main(rest)
+    if argv is None and name in EXIT_AT_ONCE:
+        exit_now(result)
     return result
 
 

@@ -30,13 +30,18 @@ One cell per entry endpoint on a machine: launch holds a lock file per endpoint
 free loopback port instead. Launch samples every service's resident memory (VmRSS) while
 the cell runs into ``logs/memory.tsv`` and prints it at the start and the end.
 
-Before it starts anything, launch runs ``vision-rc cell check`` on the launch file's cell
+Before any service starts, launch runs ``vision-rc cell check`` on the launch file's cell
 (:func:`vision_rc.apps.preflight.check_before_start`: every file, then every via-point's
 reach, margins, speeds and view) and refuses to start (exit 2) with the same messages
-when a via-point is not usable; ``--no-check`` skips it. While the cell runs, a cycle in
-which the tracker accepted fewer than half of the via-point frames gets a warning line
-after its table row, with the refusal counts per reason and what to check; a run in
-which no via-point error was accepted at all ends with that message and exit 3.
+when a via-point is not usable; ``--no-check`` skips it. The service processes are
+started meanwhile, but held at a gate (:mod:`vision_rc.apps.service`): they import their
+modules and wait, before they parse their arguments, open zenoh or read a file, until
+the check has passed; a failed check ends them there and removes their empty logs.
+
+While the cell runs, a cycle in which the tracker accepted fewer than half of the
+via-point frames gets a warning line after its table row, with the refusal counts per
+reason and what to check; a run in which no via-point error was accepted at all ends
+with that message and exit 3.
 
 Exit codes: 0 done; 1 a required service died or exited non-zero, or the log is
 unreadable; 2 a bad launch file, a cell that fails the check, or an entry endpoint another
@@ -53,6 +58,7 @@ loss as a fault to report, not as a death.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import signal
@@ -121,7 +127,9 @@ def _overrides(args: argparse.Namespace) -> list[str]:
     return out
 
 
-def run(launch: LaunchFile, args: argparse.Namespace, out: Path) -> int:
+def run(launch: LaunchFile, args: argparse.Namespace, out: Path, check: bool = False) -> int:
+    """Start the set, follow the run, stop it, write the summary; ``check``: run the cell
+    check while the service processes start, and start no service unless it passes."""
     cycles = args.cycles if args.cycles is not None else launch.cycles
     overrides = _overrides(args)
     remote = set(args.remote)
@@ -150,8 +158,21 @@ def run(launch: LaunchFile, args: argparse.Namespace, out: Path) -> int:
 
                 view = start_view(launch.transport, args.view)
                 print(f"vision-rc launch: live view on {view.url}", flush=True)
+            # with a check to run, the processes import their modules meanwhile and
+            # wait at their gate: no service starts before the check has passed
             for child in children:
-                child.start()
+                child.start(gated=check)
+            if check:
+                refused = _cell_check(launch)
+                if refused is None and stop.is_set():
+                    refused = f"stopped ({reason['why']}) during the cell check; nothing started"
+                for child in children:
+                    if refused is None:
+                        child.release()
+                    else:
+                        child.abort()
+                if refused is not None:
+                    return _refuse(refused, children, out)
             names = {c.spec.name for c in children} | remote
             if show:
                 away = f" ({', '.join(sorted(remote))} on another host)" if remote else ""
@@ -211,6 +232,20 @@ def _summary_after_failure(out: Path, cycles: int, args: argparse.Namespace,
         done = json.loads((out / "summary.json").read_text())["cycles"]
         print(f"vision-rc launch: wrote the summary of the {len(done)} complete cycle(s) "
               f"before the failure to {out / 'summary.json'}", file=sys.stderr, flush=True)
+
+
+def _refuse(refused: str, children: Sequence[Child], out: Path) -> int:
+    """A failed cell check (or a stop during it): the gated processes are gone; their
+    logs, which hold nothing of a service, and the run secret are removed; exit 2."""
+    for child in children:
+        child.stop()  # closes the log
+        child.log_path.unlink(missing_ok=True)
+    (out / SECRET_FILE_NAME).unlink(missing_ok=True)
+    for folder in (out / "logs", out):
+        with contextlib.suppress(OSError):  # only if empty: nothing else is touched
+            folder.rmdir()
+    print(f"vision-rc launch: {refused}", file=sys.stderr)
+    return 2
 
 
 def _wait_ready(launch: LaunchFile, monitor: Monitor, children: Sequence[Child],
@@ -378,13 +413,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"vision-rc launch: {entry}", file=sys.stderr)
         return 2
     try:
-        if not args.no_check:
-            refused = _cell_check(launch)
-            if refused is not None:
-                print(f"vision-rc launch: {refused}", file=sys.stderr)
-                return 2
         out.mkdir(parents=True, exist_ok=True)
-        return run(launch, args, out)
+        return run(launch, args, out, check=not args.no_check)
     finally:
         entry.release()
 

@@ -39,8 +39,8 @@ from vision_rc.wire.auth import SECRET_ENV, SECRET_FILE_NAME, RunSecret, secret_
 from vision_rc.wire.status import Mode
 from vision_rc.wire.transport import AliveSet, Publisher, Transport, ZenohTransport
 
-__all__ = ["ServiceContext", "add_secret_arguments", "base_parser", "configure_logging",
-           "run_secret", "serve", "wait_for_consumers"]
+__all__ = ["PARENT_PID_ENV", "START_GATE_ENV", "ServiceContext", "add_secret_arguments",
+           "base_parser", "configure_logging", "run_secret", "serve", "wait_for_consumers"]
 
 log = logging.getLogger(__name__)
 
@@ -137,6 +137,9 @@ class ServiceContext:
 
 #: set by launch to its pid: a service started by launch stops when launch dies
 PARENT_PID_ENV = "VISION_RC_PARENT_PID"
+#: set by launch while it runs the cell check: the service process imports its modules,
+#: then waits for "go" on its stdin before it does anything else (apps.service)
+START_GATE_ENV = "VISION_RC_START_GATE"
 
 
 def stop_with_parent() -> None:
