@@ -434,9 +434,8 @@ class Cell(CellCamera):
                 self._holding = True
                 underrun = (f"setpoint underrun at sample {k}: holding the last setpoint "
                             f"(buffer ended at sample {self._buffer_end})")
-            states = get_states(body, joints, physicsClientId=cid)
-            q = [s[0] for s in states]
-            qd = [s[1] for s in states]
+            # each joint's (position, velocity, reaction forces, applied torque)
+            q, qd, _, _ = zip(*get_states(body, joints, physicsClientId=cid), strict=True)
             reading = self._reading
             if record:
                 trace_enc[i] = reading  # type: ignore[index]
@@ -456,7 +455,7 @@ class Cell(CellCamera):
             if underrun is not None:
                 self.faults.append(underrun)
                 raise FaultError(underrun)
-        if not np.all(np.isfinite(drives.theta)):
+        if not all(map(math.isfinite, drives.theta_list)):
             raise FaultError(f"the simulation diverged by sample {self.sample}")
         if not record:
             return None

@@ -96,6 +96,14 @@ _WINDOW_MARGIN_PX = 3
 _BAND_PX = 4
 
 
+def _rgb(rgba: NDArray[np.uint8]) -> NDArray[np.uint8]:
+    """The RGB channels of an (H, W, 4) RGBA image as a contiguous (H, W, 3) copy (OpenCV's
+    channel drop: the same bytes as ``rgba[:, :, :3]``, many times faster than numpy's
+    strided copy)."""
+    out: NDArray[np.uint8] = np.asarray(cv2.cvtColor(rgba, cv2.COLOR_RGBA2RGB), dtype=np.uint8)
+    return out
+
+
 def _area(box: tuple[int, int, int, int]) -> int:
     return max(box[2] - box[0], 0) * max(box[3] - box[1], 0)
 
@@ -333,7 +341,7 @@ class RGBDCamera:
             total = np.zeros((wh, ww, 3), dtype=np.float32)
             for projection in win.projections:
                 fine, _ = self._get_image(k * ww, k * wh, projection)
-                total += cv2.resize(fine[:, :, :3].astype(np.float32), (ww, wh),
+                total += cv2.resize(_rgb(fine).astype(np.float32), (ww, wh),
                                     interpolation=cv2.INTER_AREA)
             rgb[frame] = np.rint(total / len(win.projections)).astype(np.uint8)
             return
@@ -355,7 +363,7 @@ class RGBDCamera:
             copy_z = cv2.resize(fine_z, (ww, wh), interpolation=cv2.INTER_AREA)
             replace &= (coverage > 1.0 - 1e-6) & (np.abs(z[frame] - copy_z)
                                                    < _OCCLUSION_TOLERANCE_M)
-            total += cv2.resize(fine[:, :, :3].astype(np.float32), (ww, wh),
+            total += cv2.resize(_rgb(fine).astype(np.float32), (ww, wh),
                                 interpolation=cv2.INTER_AREA)
         mean = np.rint(total / len(win.projections)).astype(np.uint8)
         rgb[frame][replace] = mean[replace]
@@ -378,7 +386,7 @@ class RGBDCamera:
         """
         w, h = self.intrinsics.width, self.intrinsics.height
         rgba, buf = self._get_image(w, h, self._projection)
-        rgb = np.ascontiguousarray(rgba[:, :, :3])
+        rgb = _rgb(rgba)
         z = self._metric_depth(buf)
         for win in self.detail_windows():
             self._render_window(win, rgb, z)
