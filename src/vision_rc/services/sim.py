@@ -465,10 +465,10 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event, *,
                      cell.hidden_frames, sim.frames)
         t = sim.timing
         log.info("timing: physics %.2f s for %d samples (%.1f us/sample), render %.2f s for %d "
-                 "frames (%.1f ms/frame), encode+publish %.2f s, truth %.2f s", t["physics"],
-                 cell.sample, 1e6 * t["physics"] / max(1, cell.sample), t["render"],
-                 sim.frames, 1e3 * t["render"] / max(1, sim.frames), t["encode+publish"],
-                 t["truth"])
+                 "frames (%.1f ms/frame), encode+publish %.2f s, truth %.2f s; process CPU "
+                 "%.2f s", t["physics"], cell.sample, 1e6 * t["physics"] / max(1, cell.sample),
+                 t["render"], sim.frames, 1e3 * t["render"] / max(1, sim.frames),
+                 t["encode+publish"], t["truth"], time.process_time())
     return 0
 
 
