@@ -65,6 +65,8 @@ FramePair = tuple[int, RgbPixels, DepthMetres]
 KnotFrame = tuple[int, RgbPixels, DepthMetres, ViaMatch | None]
 #: a predicate-routed via-point frame (its via-point is the one at its stamp)
 _BY_STAMP = ViaMatch(-1, -1, 0)
+#: seconds the loop waits for a frame before it looks at ``stop`` again
+STOP_POLL_S = 0.05
 
 
 def tracker_config(launch: LaunchFile) -> TrackerConfig:
@@ -338,7 +340,7 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event) -> int:
             continue
         # no flush on a quiet spell: a frame held for being early waits for the next
         # frame's stamp, not the wall clock (the sim's lockstep runs stay repeatable)
-        pairer.wake.wait(0.2)
+        pairer.wake.wait(STOP_POLL_S)
         pairer.wake.clear()
     if service.injected:
         log.info("fault injection: %d outliers injected %s", len(service.injected),

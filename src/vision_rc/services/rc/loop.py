@@ -42,6 +42,10 @@ log = logging.getLogger("vision_rc.services.rc")
 
 FloatArray = NDArray[np.float64]
 
+#: seconds a lockstep wait (for the sim, for errors) lasts before the loop looks at
+#: ``stop`` again: a stop is taken within this, not within the 0.2 s it used to be
+STOP_POLL_S = 0.05
+
 
 def chunk_message(rc: WorkspaceRC, start: int, q: FloatArray,
                   path: bool = True) -> msg.SetpointChunk:
@@ -169,7 +173,7 @@ class RcLoop:
             self.poll_sim()
             if rc.schedule.first_cyclic_knot + rc.j <= self.sim_knot + rc.n:
                 break
-            self.poll_sim(timeout=0.2)
+            self.poll_sim(timeout=STOP_POLL_S)
         rc.timing["waiting for the sim"] += time.perf_counter() - t_wait
         if self.stop.is_set():
             return None
@@ -183,7 +187,7 @@ class RcLoop:
                 break  # no frames are coming; wait for the sim, not for errors
             if not self.tracker_here():
                 break
-            if self.receive(0.2):
+            if self.receive(STOP_POLL_S):
                 self.drain()
             self.poll_sim()  # a sim starved of lost chunks renders no frames
             needed = rc.needed()
