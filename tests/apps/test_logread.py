@@ -9,7 +9,7 @@ import zstandard
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
-from vision_rc.apps.logread import TopicMessage, read_topics
+from vision_rc.apps.logread import LogTail, TopicMessage, read_topics
 from vision_rc.services.recorder import McapRecorder
 from vision_rc.wire.messages import TOPICS
 
@@ -103,3 +103,54 @@ def test_a_damaged_chunk_raises_what_the_reader_raises(tmp_path: Path) -> None:
         _by_the_reader(path)
     with pytest.raises(zstandard.ZstdError), open(path, "rb") as f:
         read_topics(f, make_reader(f), _chosen, lambda m: None)
+
+
+def _grow(src: Path, dst: Path, tail: LogTail, step: int) -> None:
+    """``src`` written to ``dst`` ``step`` bytes at a time, the tail polled after each."""
+    data = src.read_bytes()
+    with open(dst, "wb") as f:
+        for at in range(0, len(data), step):
+            f.write(data[at:at + step])
+            f.flush()
+            tail.poll()
+
+
+def test_a_log_followed_while_it_is_written_reads_the_same_without_reading_it_again(
+        tmp_path: Path) -> None:
+    path = tmp_path / "growing.mcap"
+    _copy(LOG, tmp_path / "copy.mcap", "zstd", chunk_size=4096)
+    seen: list[str] = []
+    tail = LogTail(path, _chosen, lambda m: seen.append(m.topic) or m.topic)
+    tail.poll()  # before the file exists: nothing
+    _grow(tmp_path / "copy.mcap", path, tail, step=1000)  # records cut anywhere
+    assert tail.stopped == "the file is finished"
+    followed = len(seen)
+    assert followed > 0
+    with open(path, "rb") as f:
+        done = tail.done(f)
+        counts, found = read_topics(f, make_reader(f), _chosen, lambda m: seen.append(m.topic)
+                                    or m.topic, done)
+    assert len(seen) == followed  # nothing decoded twice
+    assert (counts, [(m.topic, m.log_time, m.data) for m, _ in found]) == _by_the_reader(path)
+
+
+def test_a_replaced_or_unreadable_log_is_read_whole_at_the_end(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    tail = LogTail(path, _chosen, lambda m: m.topic)
+    with open(LOG, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    cut = summary.chunk_indexes[len(summary.chunk_indexes) // 2].chunk_start_offset + 100
+    path.write_bytes(LOG.read_bytes()[:cut])  # a recorder that crashed on the way
+    assert tail.poll() > 0
+    path.unlink()
+    _copy(LOG, path, "lz4", chunk_size=4096)  # a salvaged log in its place: another file
+    tail.poll()
+    with open(path, "rb") as f:
+        counts, found = read_topics(f, make_reader(f), _chosen, lambda m: m.topic,
+                                    tail.done(f))
+    assert (counts, [(m.topic, m.log_time, m.data) for m, _ in found]) == _by_the_reader(path)
+    garbage = tmp_path / "garbage.mcap"
+    garbage.write_bytes(b"\x89MCAP0\r\n" + b"\x06" + (64).to_bytes(8, "little") + b"\xff" * 64)
+    broken = LogTail(garbage, _chosen, lambda m: m.topic)
+    assert broken.poll() == 0 and broken.stopped is not None  # said, not raised

@@ -10,6 +10,11 @@ headers and copies out only the messages of the chosen topics. It yields them in
 order ``iter_messages()`` does (log time, then position in the file) and counts every
 topic's messages as that iteration would.
 
+:class:`LogTail` does the same for a log another process is still writing (launch follows
+the recorder's file while the cell runs): every chunk completed so far, read once; the
+read at the end takes those chunks from it (same file, same offset and length: the file
+is only appended to) and reads only the rest.
+
 A log without a summary or chunk indexes (the reader's own linear fallback) is read
 with ``iter_messages`` itself. Damage raises what the mcap reader raises
 (:class:`~mcap.exceptions.McapError`, a decompressor's error), so callers handle both
@@ -24,13 +29,14 @@ from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
+from pathlib import Path
 from typing import IO, Any, TypeVar
 
 from mcap.exceptions import EndOfFile, McapError, UnsupportedCompressionError
 from mcap.opcode import Opcode
 from mcap.records import ChunkIndex
 
-__all__ = ["WORKERS", "TopicMessage", "read_topics"]
+__all__ = ["WORKERS", "DoneChunk", "LogTail", "TopicMessage", "read_topics"]
 
 #: decompression threads (and chunks in flight: twice as many)
 WORKERS = 2
@@ -39,6 +45,8 @@ _RECORD_HEAD = struct.Struct("<BQ")  # opcode, length
 _CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression len
 _U64 = struct.Struct("<Q")
 _MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+_CHANNEL_HEAD = struct.Struct("<HHI")  # channel id, schema id, topic length
+_MAGIC_SIZE = 8
 
 T = TypeVar("T")
 
@@ -52,8 +60,17 @@ class TopicMessage:
     data: bytes
 
 
+#: a chunk read already: (its record's first bytes -- opcode, length, time range, size,
+#: CRC --, [(position in the chunk, message, on_message(message)), ...], message count
+#: per channel id)
+DoneChunk = tuple[bytes, list[tuple[int, TopicMessage, Any]], dict[int, int]]
+#: how much of a chunk record :data:`DoneChunk` keeps, to know it again
+_HEAD_SIZE = 9 + _CHUNK_HEAD.size
+
+
 def read_topics(stream: IO[bytes], reader: Any, wanted: Callable[[str], bool],
-                on_message: Callable[[TopicMessage], T]
+                on_message: Callable[[TopicMessage], T],
+                done: dict[int, DoneChunk] | None = None
                 ) -> tuple[dict[str, int], list[tuple[TopicMessage, T]]]:
     """``(every topic's message count, [(message, on_message(message)), ...])`` for the
     messages of the topics ``wanted`` says yes to (it is given each channel's MCAP
@@ -61,7 +78,9 @@ def read_topics(stream: IO[bytes], reader: Any, wanted: Callable[[str], bool],
 
     ``reader`` is the mcap ``SeekingReader`` over ``stream``. ``on_message`` (a decoder)
     is called once per message as its chunk arrives, so the decoding overlaps the
-    decompression of the next chunks; only the list is in log-time order.
+    decompression of the next chunks; only the list is in log-time order. ``done``: the
+    chunks of this very file read already, by offset (:meth:`LogTail.done`), with the
+    results ``on_message`` gave.
     """
     summary = reader.get_summary()
     if summary is None or not summary.chunk_indexes:
@@ -69,10 +88,26 @@ def read_topics(stream: IO[bytes], reader: Any, wanted: Callable[[str], bool],
     channels = {cid: ch.topic for cid, ch in summary.channels.items()}
     counts: dict[str, int] = {}
     keyed: list[tuple[tuple[int, int, int], TopicMessage, T]] = []
-    for index, found, chunk_counts in _chunks(stream, summary.chunk_indexes, channels, wanted):
+
+    def count(chunk_counts: dict[int, int]) -> None:
         for cid, k in chunk_counts.items():
             topic = channels[cid]  # KeyError: a channel the summary does not hold
             counts[topic] = counts.get(topic, 0) + k
+
+    done = done or {}
+    todo = []
+    fd = stream.fileno()
+    for index in summary.chunk_indexes:
+        had = done.get(index.chunk_start_offset)
+        if had is None or os.pread(fd, _HEAD_SIZE, index.chunk_start_offset) != had[0]:
+            todo.append(index)  # not read, or not this chunk: another file in its place
+            continue
+        _, found_done, chunk_counts = had
+        count(chunk_counts)
+        keyed += [((m.log_time, index.chunk_start_offset, pos), m, result)
+                  for pos, m, result in found_done]
+    for index, found, chunk_counts in _chunks(stream, todo, channels, wanted):
+        count(chunk_counts)
         for pos, message in found:
             keyed.append(((message.log_time, index.chunk_start_offset, pos), message,
                           on_message(message)))
@@ -106,7 +141,8 @@ def _chunks(stream: IO[bytes], indexes: Iterable[ChunkIndex], channels: dict[int
         def submit() -> None:
             nxt = next(todo, None)
             if nxt is not None:
-                pending.append((nxt, pool.submit(_read_chunk, fd, nxt, channels, wanted_ids)))
+                pending.append((nxt, pool.submit(_read_chunk, fd, nxt.chunk_start_offset,
+                                                 nxt.chunk_length, channels, wanted_ids)))
 
         for _ in range(2 * WORKERS):
             submit()
@@ -117,15 +153,15 @@ def _chunks(stream: IO[bytes], indexes: Iterable[ChunkIndex], channels: dict[int
             yield index, found, chunk_counts
 
 
-def _read_chunk(fd: int, index: ChunkIndex, channels: dict[int, str], wanted_ids: set[int]
+def _read_chunk(fd: int, offset: int, length: int, channels: dict[int, str],
+                wanted_ids: set[int], learn: Callable[[int, str], None] | None = None
                 ) -> tuple[list[tuple[int, TopicMessage]], dict[int, int]]:
-    raw = os.pread(fd, index.chunk_length, index.chunk_start_offset)
-    if len(raw) < index.chunk_length:
+    raw = os.pread(fd, length, offset)
+    if len(raw) < length:
         raise EndOfFile()
     opcode, _length = _RECORD_HEAD.unpack_from(raw, 0)
     if opcode != Opcode.CHUNK:
-        raise McapError(f"expected a chunk at byte {index.chunk_start_offset}, found opcode "
-                        f"{opcode:#x}")
+        raise McapError(f"expected a chunk at byte {offset}, found opcode {opcode:#x}")
     _start, _end, size, _crc, name_len = _CHUNK_HEAD.unpack_from(raw, 9)
     at = 9 + _CHUNK_HEAD.size
     compression = raw[at:at + name_len].decode()
@@ -135,7 +171,7 @@ def _read_chunk(fd: int, index: ChunkIndex, channels: dict[int, str], wanted_ids
     if at + data_len > len(raw):
         raise EndOfFile()
     data = _decompress(compression, raw[at:at + data_len], size)
-    return _walk(data, channels, wanted_ids)
+    return _walk(data, channels, wanted_ids, learn)
 
 
 def _decompress(compression: str, data: bytes, size: int) -> bytes:
@@ -155,10 +191,12 @@ def _decompress(compression: str, data: bytes, size: int) -> bytes:
     raise UnsupportedCompressionError(compression)
 
 
-def _walk(data: bytes, channels: dict[int, str], wanted_ids: set[int]
+def _walk(data: bytes, channels: dict[int, str], wanted_ids: set[int],
+          learn: Callable[[int, str], None] | None = None
           ) -> tuple[list[tuple[int, TopicMessage]], dict[int, int]]:
     """The records of one decompressed chunk, by their headers (as
-    ``mcap.stream_reader.breakup_chunk``, which keeps channels and schemas too)."""
+    ``mcap.stream_reader.breakup_chunk``, which keeps channels and schemas too);
+    ``learn(id, topic)`` is told every channel record (a log without its summary yet)."""
     found: list[tuple[int, TopicMessage]] = []
     counts: dict[int, int] = {}
     view = memoryview(data)
@@ -171,7 +209,11 @@ def _walk(data: bytes, channels: dict[int, str], wanted_ids: set[int]
         body = pos + 9
         if body + length > end:
             raise EndOfFile()
-        if opcode == Opcode.MESSAGE:
+        if opcode == Opcode.CHANNEL and learn is not None:
+            cid, _schema, topic_len = _CHANNEL_HEAD.unpack_from(view, body)
+            start = body + _CHANNEL_HEAD.size
+            learn(cid, bytes(view[start:start + topic_len]).decode())
+        elif opcode == Opcode.MESSAGE:
             if length < _MESSAGE_HEAD.size:
                 raise EndOfFile()
             cid, _seq, log_time, _publish = _MESSAGE_HEAD.unpack_from(view, body)
@@ -181,3 +223,80 @@ def _walk(data: bytes, channels: dict[int, str], wanted_ids: set[int]
                 found.append((pos, TopicMessage(channels[cid], log_time, payload)))
         pos = body + length
     return found, counts
+
+
+class LogTail:
+    """The chunks of an MCAP file that another process is still writing, read as they
+    are completed (:meth:`poll`), the messages of the ``wanted`` topics passed through
+    ``on_message`` there and then.
+
+    :meth:`done` hands them to :func:`read_topics` for the same file once it is
+    finished; a chunk is taken from it only where the file holds that very chunk record
+    (its header, times and CRC compared), so a file put in its place is read whole.
+    Anything unexpected (the file replaced, a record it cannot parse) ends the following
+    quietly: what was read stays valid, the rest is read at the end.
+    """
+
+    def __init__(self, path: Path, wanted: Callable[[str], bool],
+                 on_message: Callable[[TopicMessage], Any]) -> None:
+        self.path = Path(path)
+        self._wanted = wanted
+        self._on_message = on_message
+        self._channels: dict[int, str] = {}
+        self._wanted_ids: set[int] = set()
+        self._done: dict[int, DoneChunk] = {}
+        self._inode: int | None = None
+        self._pos = _MAGIC_SIZE
+        #: why the following ended early (None: it did not)
+        self.stopped: str | None = None
+
+    def _learn(self, cid: int, topic: str) -> None:
+        self._channels[cid] = topic
+        if self._wanted(topic):
+            self._wanted_ids.add(cid)
+
+    def poll(self) -> int:
+        """Read every chunk completed since the last call; how many."""
+        if self.stopped is not None:
+            return 0
+        before = len(self._done)
+        try:
+            with open(self.path, "rb") as f:
+                self._read_new(f)
+        except FileNotFoundError:
+            pass  # not created yet
+        except Exception as exc:  # never fails the run: the rest is read at the end
+            self.stopped = f"{type(exc).__name__}: {exc}"
+        return len(self._done) - before
+
+    def _read_new(self, f: IO[bytes]) -> None:
+        fd = f.fileno()
+        st = os.fstat(fd)
+        if self._inode is None:
+            self._inode = st.st_ino
+        elif st.st_ino != self._inode:
+            self.stopped = "the file was replaced"
+            return
+        while self._pos + 9 <= st.st_size:
+            opcode, length = _RECORD_HEAD.unpack(os.pread(fd, 9, self._pos))
+            end = self._pos + 9 + length
+            if end > st.st_size:
+                return  # not complete yet
+            if opcode == Opcode.CHUNK:
+                found, counts = _read_chunk(fd, self._pos, 9 + length, self._channels,
+                                            self._wanted_ids, self._learn)
+                self._done[self._pos] = (os.pread(fd, _HEAD_SIZE, self._pos), [
+                    (pos, message, self._on_message(message)) for pos, message in found],
+                    counts)
+            elif opcode in (Opcode.DATA_END, Opcode.FOOTER):
+                self.stopped = "the file is finished"
+                return
+            self._pos = end
+
+    def done(self, stream: IO[bytes]) -> dict[int, DoneChunk]:
+        """The chunks read, for :func:`read_topics` on ``stream`` (which takes only those
+        it finds at their offsets in ``stream``, byte for byte) -- none if ``stream`` is
+        not the file followed (a salvaged log replaces it)."""
+        if self._inode is None or os.fstat(stream.fileno()).st_ino != self._inode:
+            return {}
+        return dict(self._done)

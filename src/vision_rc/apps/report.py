@@ -30,12 +30,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vision_rc.apps.cli import describe
-from vision_rc.apps.logread import TopicMessage
+from vision_rc.apps.logread import LogTail, TopicMessage
 from vision_rc.errors import DecodeError
 from vision_rc.task.schedule import Schedule
 from vision_rc.wire import messages as msg
 
-__all__ = ["RunLog", "Scorer", "main", "preload", "read_run", "summary", "write_report"]
+__all__ = ["RunLog", "Scorer", "follow_log", "main", "preload", "read_run", "summary",
+           "write_report"]
 
 FloatArray = NDArray[np.float64]
 
@@ -150,10 +151,17 @@ def _decode(message: TopicMessage) -> Any:
         return None
 
 
-def read_run(path: str | Path) -> RunLog:
+def follow_log(path: Path) -> LogTail:
+    """A :class:`~vision_rc.apps.logread.LogTail` over a log being written, reading what
+    :func:`read_run` reads (launch follows the recorder's file while the cell runs)."""
+    return LogTail(path, _decoded_topic, _decode)
+
+
+def read_run(path: str | Path, tail: LogTail | None = None) -> RunLog:
     """Read a run log and the segments that continue it (``run-1.mcap``, ...: a restarted
     recorder's, :func:`vision_rc.apps.logtools.segments`); raises DecodeError for a file
-    that is not a finished MCAP, naming it."""
+    that is not a finished MCAP, naming it. ``tail``: :func:`follow_log` of ``path``
+    while it was written; the chunks it read are not read again."""
     from mcap.exceptions import McapError
     from mcap.reader import make_reader
 
@@ -182,7 +190,8 @@ def read_run(path: str | Path) -> RunLog:
                         raise DecodeError(f"{p}: no vision_rc.run metadata; not a vision_rc "
                                           "run log")
                     scorer = Scorer(int(meta["n"]))
-                counts, found = read_topics(f, reader, _decoded_topic, _decode)
+                done = tail.done(f) if tail is not None and current == p else None
+                counts, found = read_topics(f, reader, _decoded_topic, _decode, done)
                 for topic, k in counts.items():
                     topics[topic.lstrip("/")] += k
                 for message, decoded in found:
