@@ -284,6 +284,10 @@ def write_report(run: RunLog, png: Path, max_cycles: int | None = None) -> None:
              f"{meta.get('degree')}, kp = {meta.get('kp')}, seed {meta.get('seed')}")
     fig.suptitle(title)
     fig.tight_layout()
+    # the layout is final: without this, tight_layout leaves a placeholder layout engine
+    # and savefig lays every text out once more before it draws (a quarter of the
+    # figure's CPU; the same pixels)
+    fig.set_layout_engine(None)
     png.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(png, dpi=110)
     plt.close(fig)
