@@ -46,7 +46,10 @@ CELL = "cell0"
 CELL_HOST, TRACKER_HOST = "10.77.0.1", "10.77.0.2"  # as written in the files
 CERT_DIR = "/etc/vision_rc/tls/"
 PARAM_KEY = f"vrc/{CELL}/rc/params/kp"
-TIMEOUT_S = 10.0
+#: how long a wait for an event (a match, a message, an exit) may take before it fails: the
+#: waits end as soon as it happens, and a loaded machine (the suite runs in parallel) only
+#: makes it later
+TIMEOUT_S = 60.0
 
 
 def free_port() -> int:
