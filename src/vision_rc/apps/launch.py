@@ -79,9 +79,8 @@ from vision_rc.apps.children import (
 )
 from vision_rc.apps.cli import describe
 from vision_rc.apps.entry import AUTO_ENTRY, EntryLock, claim_entry, free_entry
-from vision_rc.apps.logread import LogTail
 from vision_rc.apps.progress import Liveliness, Monitor, follow, nothing_learned
-from vision_rc.apps.report import follow_log, preload, read_run, summary, write_report
+from vision_rc.apps.report import preload, read_run, summary, write_report
 from vision_rc.config.launch import (
     STOP_ORDER,
     LaunchFile,
@@ -102,27 +101,6 @@ log = logging.getLogger("vision_rc.apps.launch")
 
 #: the services that sign or check ``robot/setpoints`` with the run secret
 SIGNED_SERVICES = ("sim", "rc")
-#: while the cell runs, launch reads the recorder's new chunks this often (s)
-FOLLOW_LOG_S = 2.0
-
-
-class _LogFollower(threading.Thread):
-    """Reads the recorder's log while the cell runs (:func:`follow_log`), so that after the
-    run only its last chunks are left to read for the summary."""
-
-    def __init__(self, path: Path) -> None:
-        super().__init__(name="log-follower", daemon=True)
-        self.tail = follow_log(path)
-        self._halt = threading.Event()
-
-    def run(self) -> None:
-        while not self._halt.wait(FOLLOW_LOG_S):
-            self.tail.poll()
-
-    def stop(self) -> LogTail:
-        self._halt.set()
-        self.join()
-        return self.tail
 
 
 def _service_argv(launch: LaunchFile, spec: ServiceSpec, out: Path,
@@ -172,7 +150,6 @@ def run(launch: LaunchFile, args: argparse.Namespace, out: Path, check: bool = F
     show = not args.quiet
     view: Any = None
     memory = MemoryWatch(children, out / "logs" / "memory.tsv")
-    follower = _LogFollower(out / "run.mcap")
     try:
         with ZenohTransport(launch.transport) as transport:
             monitor = Monitor(launch.cell_config.n, transport)
@@ -206,7 +183,6 @@ def run(launch: LaunchFile, args: argparse.Namespace, out: Path, check: bool = F
                                                  reason)
             if failed is None and not startup_failed and not stop.is_set():
                 memory.start()
-                follower.start()
                 if show:
                     print(f"memory at start (VmRSS): {memory.line(memory.first())}", flush=True)
                 monitor.take_events()  # the start-up's tokens
@@ -216,7 +192,6 @@ def run(launch: LaunchFile, args: argparse.Namespace, out: Path, check: bool = F
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-        tail = follower.stop() if follower.is_alive() else None
         if memory.started:  # the report's imports while the services stop
             threading.Thread(target=preload, name="preload", daemon=True).start()
         last = memory.stop()
@@ -241,18 +216,18 @@ def run(launch: LaunchFile, args: argparse.Namespace, out: Path, check: bool = F
         if failed.spec.name == "recorder":
             salvage(failed)
         if memory.started:  # the cell ran: the summary of the cycles it completed
-            _summary_after_failure(out, cycles, args, show, tail)
+            _summary_after_failure(out, cycles, args, show)
         return 1
-    return _finish(out, children, cycles, args, show, reason["why"], tail)
+    return _finish(out, children, cycles, args, show, reason["why"])
 
 
 def _summary_after_failure(out: Path, cycles: int, args: argparse.Namespace,
-                           show: bool, tail: LogTail | None = None) -> None:
+                           show: bool) -> None:
     """After a fatal death: ``summary.json`` and ``report.png`` of the complete cycles in
     the log (launch exits 1 all the same)."""
     if not (out / "run.mcap").is_file():
         return
-    written = _write_outputs(out, cycles, args, show, tail)
+    written = _write_outputs(out, cycles, args, show)
     if written != 1:
         done = json.loads((out / "summary.json").read_text())["cycles"]
         print(f"vision-rc launch: wrote the summary of the {len(done)} complete cycle(s) "
@@ -302,7 +277,7 @@ def _wait_ready(launch: LaunchFile, monitor: Monitor, children: Sequence[Child],
 
 
 def _finish(out: Path, children: Sequence[Child], cycles: int, args: argparse.Namespace,
-            show: bool, why: str, tail: LogTail | None = None) -> int:
+            show: bool, why: str) -> int:
     """After a run that ended without a dead required service: exit codes, the recorder's
     parts joined, summary and report written."""
     codes = {c.spec.name: c.exit_code for c in children}
@@ -316,7 +291,7 @@ def _finish(out: Path, children: Sequence[Child], cycles: int, args: argparse.Na
                 print(f"vision-rc launch: {child.spec.name} exited with {child.exit_code}"
                       f"{' (killed after the grace period)' if child.killed else ''}; last "
                       f"lines of {child.log_path}:\n{child.tail()}", file=sys.stderr)
-    written = _write_outputs(out, cycles, args, show, tail)
+    written = _write_outputs(out, cycles, args, show)
     if written == NOTHING_LEARNED:
         return code or written  # a dead service's 1 says more
     return written or code
@@ -326,11 +301,10 @@ def _finish(out: Path, children: Sequence[Child], cycles: int, args: argparse.Na
 NOTHING_LEARNED = 3
 
 
-def _write_outputs(out: Path, cycles: int, args: argparse.Namespace, show: bool,
-                   tail: LogTail | None = None) -> int:
+def _write_outputs(out: Path, cycles: int, args: argparse.Namespace, show: bool) -> int:
     mcap = out / "run.mcap"
     try:
-        run_log = read_run(mcap, tail)
+        run_log = read_run(mcap)
     except DecodeError as exc:
         print(f"vision-rc launch: {exc}", file=sys.stderr)
         return 1

@@ -30,12 +30,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vision_rc.apps.cli import describe
-from vision_rc.apps.logread import LogTail, TopicMessage
 from vision_rc.errors import DecodeError
 from vision_rc.task.schedule import Schedule
 from vision_rc.wire import messages as msg
 
-__all__ = ["RunLog", "Scorer", "follow_log", "main", "preload", "read_run", "summary",
+__all__ = ["RunLog", "Scorer", "main", "preload", "read_run", "summary",
            "write_report"]
 
 FloatArray = NDArray[np.float64]
@@ -139,33 +138,30 @@ def _meta_value(text: str) -> Any:
 _DECODED = frozenset((msg.TRACKER_ERROR, msg.TRUTH_ERROR, msg.TRUTH_MARKER_POSE, msg.SCENE))
 
 
-def _decoded_topic(mcap_topic: str) -> bool:
-    return mcap_topic.lstrip("/") in _DECODED
+def _topic_counts(reader: Any) -> dict[str, int]:
+    """Every channel topic's message count: from the summary's statistics, or by reading
+    the messages where a file has none."""
+    stats = reader.get_summary()
+    if stats is not None and stats.statistics is not None:
+        counts: dict[str, int] = defaultdict(int)
+        for channel_id, channel in stats.channels.items():
+            counts[channel.topic] += stats.statistics.channel_message_counts.get(channel_id, 0)
+        return dict(counts)
+    found: dict[str, int] = defaultdict(int)
+    for _schema, channel, _message in reader.iter_messages():
+        found[channel.topic] += 1
+    return dict(found)
 
 
-def _decode(message: TopicMessage) -> Any:
-    """The decoded message, or None if it does not decode (counted as undecodable)."""
-    try:
-        return msg.decode(message.topic.lstrip("/"), message.data)
-    except DecodeError:
-        return None
-
-
-def follow_log(path: Path) -> LogTail:
-    """A :class:`~vision_rc.apps.logread.LogTail` over a log being written, reading what
-    :func:`read_run` reads (launch follows the recorder's file while the cell runs)."""
-    return LogTail(path, _decoded_topic, _decode)
-
-
-def read_run(path: str | Path, tail: LogTail | None = None) -> RunLog:
+def read_run(path: str | Path) -> RunLog:
     """Read a run log and the segments that continue it (``run-1.mcap``, ...: a restarted
     recorder's, :func:`vision_rc.apps.logtools.segments`); raises DecodeError for a file
-    that is not a finished MCAP, naming it. ``tail``: :func:`follow_log` of ``path``
-    while it was written; the chunks it read are not read again."""
+    that is not a finished MCAP, naming it. Only the topics it decodes are read as
+    messages (the mcap reader's topic filter: no image is decoded); every topic's count
+    comes from the file's statistics."""
     from mcap.exceptions import McapError
     from mcap.reader import make_reader
 
-    from vision_rc.apps.logread import read_topics
     from vision_rc.apps.logtools import CHUNK_ERRORS, damage_error, segments
 
     p = Path(path)
@@ -190,14 +186,18 @@ def read_run(path: str | Path, tail: LogTail | None = None) -> RunLog:
                         raise DecodeError(f"{p}: no vision_rc.run metadata; not a vision_rc "
                                           "run log")
                     scorer = Scorer(int(meta["n"]))
-                done = tail.done(f) if tail is not None and current == p else None
-                counts, found = read_topics(f, reader, _decoded_topic, _decode, done)
-                for topic, k in counts.items():
+                wanted = []
+                for topic, k in _topic_counts(reader).items():
                     topics[topic.lstrip("/")] += k
-                for message, decoded in found:
-                    if decoded is None:
+                    if topic.lstrip("/") in _DECODED:
+                        wanted.append(topic)
+                for _schema, channel, message in reader.iter_messages(topics=wanted):
+                    try:
+                        decoded = msg.decode(channel.topic.lstrip("/"), message.data)
+                    except DecodeError:
                         bad += 1
-                    elif isinstance(decoded, msg.PoseError):
+                        continue
+                    if isinstance(decoded, msg.PoseError):
                         scorer.add_measured(decoded)
                     elif isinstance(decoded, msg.TruthError):
                         scorer.add_true(decoded)
@@ -255,7 +255,6 @@ def preload() -> None:
     import matplotlib.pyplot
     import mcap.reader  # noqa: F401
 
-    import vision_rc.apps.logread
     import vision_rc.core.bspline  # noqa: F401
 
 

@@ -23,8 +23,6 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, BinaryIO
 
-import mcap.writer
-import zstandard
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
@@ -43,24 +41,6 @@ PROFILE = "vision_rc"
 STOP_POLL_S = 0.05
 
 
-class _ReusedZstd(threading.local):
-    """Stands in for the ``zstandard`` module in ``mcap.writer``, which calls
-    ``zstandard.compress(chunk)`` once per chunk: the same bytes (zstandard documents
-    ``compress(data)`` as ``ZstdCompressor(level=3).compress(data)``) from one compressor
-    per thread instead of a new one per chunk, whose context allocation was a fifth of
-    the recorder's writing CPU (3.15 s -> 2.48 s for the 681 MB of a 5-cycle demo)."""
-
-    def __init__(self) -> None:
-        self._compressor = zstandard.ZstdCompressor(level=3)
-
-    def compress(self, data: bytes) -> bytes:
-        out: bytes = self._compressor.compress(data)
-        return out
-
-
-_REUSED_ZSTD = _ReusedZstd()
-
-
 class McapRecorder:
     """An MCAP writer over a file, with every channel of :data:`TOPICS` registered (each
     schema once, however many channels carry it: dedupe by name, encoding and data)."""
@@ -70,8 +50,6 @@ class McapRecorder:
         comp = {"lz4": CompressionType.LZ4, "zstd": CompressionType.ZSTD,
                 "none": CompressionType.NONE}[compression]
         self._stream = stream
-        if comp == CompressionType.ZSTD:
-            mcap.writer.zstandard = _REUSED_ZSTD  # type: ignore[attr-defined,assignment]
         self._writer = Writer(stream, chunk_size=chunk_size, compression=comp,
                               enable_crcs=True, enable_data_crcs=True)
         self._writer.start(profile=PROFILE, library=f"vision_rc/{__version__}")
