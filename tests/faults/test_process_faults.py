@@ -556,7 +556,10 @@ def test_a_killed_recorder_continues_in_a_new_segment_that_report_reads_with_the
     gap, gap_start = max(gaps)
     report_latency("recorder SIGKILL + restart: longest hole across the segments", gap)
     report_latency("recorder SIGKILL -> launch restarts it", t_restart - t_kill)
-    assert gap_start < t_kill < gap_start + gap  # the hole is the crash
+    # the hole is the crash: it opens before launch saw the recorder dead (not necessarily
+    # before the kill was sent: a message may still be logged in the moment before SIGKILL
+    # lands) and closes after the kill
+    assert gap_start < t_restart and gap_start + gap > t_kill
     assert t_kill - gap_start < LOSS_S + 0.5  # what was lost before the crash
     # report reads the two segments as one run: every cycle, the same summary launch wrote
     proc = _cli("report", str(out / "run.mcap"), "--out", str(tmp_path / "report"),
