@@ -301,6 +301,7 @@ def report_latency(what: str, seconds: float) -> None:
 # --------------------------------------------------------------------------- tracker
 
 
+@pytest.mark.long  # 24 cycles
 def test_tracker_stopped_then_killed_learning_freezes_and_resumes(tmp_path, launched):
     out = tmp_path / "run"
     entry = free_entry()

@@ -28,6 +28,7 @@ pytestmark = [pytest.mark.faults, pytest.mark.timeout(3600)]
 ENTRY = free_entry()
 
 
+@pytest.mark.long  # two cells at once, three launches
 def test_a_second_launch_on_a_taken_entry_refuses_naming_the_running_cell(
         tmp_path, launched):  # noqa: F811 -- the fixture imported above
     first = LaunchRun([str(short_launch_file(tmp_path)), "--cycles", "40", "--entry", ENTRY,
