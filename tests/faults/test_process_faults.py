@@ -519,7 +519,11 @@ def test_a_killed_recorder_that_may_not_restart_is_named_and_its_log_salvaged(tm
     assert int(salvaged.group(1)) == sum(log.topics.values())
     lost = t_kill - last / 1e9
     report_latency("recorder SIGKILL: wall time lost from the log", lost)
-    assert 0 < lost < LOSS_S + 0.5  # "about 1 s": the recorder flushes every 0.5 s
+    assert lost < LOSS_S + 0.5  # "about 1 s": the recorder flushes every 0.5 s
+    # ... and nothing after its death (a message may still be logged in the moment between
+    # the kill being sent and SIGKILL landing, so the bound is launch seeing it dead)
+    t_dead = next(at for at, line in run.lines if "required service 'recorder' exited" in line)
+    assert last / 1e9 < t_dead
     # the summary of what the salvage holds is written all the same
     cycles = json.loads((out / "summary.json").read_text())["cycles"]
     assert len(cycles) == len(log.scorer.complete_cycles()) >= 1  # cycle 1 may be cut
