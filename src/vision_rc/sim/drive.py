@@ -112,6 +112,30 @@ def drive_gains(config: DriveConfig, mass_matrix: FloatArray,
     return DriveGains(B, K, D, kp, kd, ki, config.torque_limit_scale * np.asarray(effort_limit))
 
 
+#: one joint's sample: motor angle, motor velocity, integral, limited torque, saturated,
+#: link torque
+_JointRow = tuple[float, float, float, float, bool, float]
+
+
+def _controller(err: float, w: float, integ: float, kp: float, kd: float, ki: float,
+                lim: float, low: float, use_integral: bool, Ts: float
+                ) -> tuple[float, bool, float]:
+    """One joint's controller on Python floats, in the vectorised step's order: the PD(+I)
+    torque, its limit (as ``np.minimum(np.maximum(tau, -lim), lim)``, NaN passed through),
+    whether it saturated, and the conditionally integrated error: ``(torque, saturated,
+    integral)``."""
+    tau = kp * err - kd * w
+    if use_integral:
+        tau = tau + ki * integ
+    t = low if tau < low else tau
+    t = lim if t > lim else t
+    sat = t != tau
+    if use_integral:
+        # conditional integration: no windup while the torque is at its limit
+        integ = integ + (0.0 if sat else err) * Ts
+    return t, sat, integ
+
+
 class JointDrives:
     """State and step of the drives of all joints.
 
@@ -290,36 +314,15 @@ class JointDrives:
             return self._advance_effects(setpoint, reading, q, qd)
         Ts = self.Ts
         use_integral = self._use_integral
-        theta: list[float] = []
-        omega: list[float] = []
-        integral: list[float] = []
-        limited: list[float] = []
-        saturated: list[bool] = []
-        tau_link: list[float] = []
+        rows: list[_JointRow] = []
         for r, y, w, th, integ, qj, qdj, (kp, kd, ki, lim, low, a, K, D, inv) in zip(
                 setpoint, reading, self._omega, self._theta, self._integral, q, qd,
                 self._consts, strict=True):
-            err = r - y
-            tau = kp * err - kd * w
-            if use_integral:
-                tau = tau + ki * integ
-            t = low if tau < low else tau
-            t = lim if t > lim else t
-            sat = t != tau
-            if use_integral:
-                # conditional integration: no windup while the torque is at its limit
-                integ = integ + (0.0 if sat else err) * Ts
+            t, sat, integ = _controller(r - y, w, integ, kp, kd, ki, lim, low, use_integral, Ts)
             w_new = (w + a * (t - K * (th - qj) + D * qdj)) * inv
             th_new = th + Ts * w_new
-            theta.append(th_new)
-            omega.append(w_new)
-            integral.append(integ)
-            limited.append(t)
-            saturated.append(sat)
-            tau_link.append(K * (th_new - qj) + D * (w_new - qdj))
-        self._theta, self._omega, self._integral = theta, omega, integral
-        self._motor_torque, self._saturated = limited, saturated
-        return tau_link
+            rows.append((th_new, w_new, integ, t, sat, K * (th_new - qj) + D * (w_new - qdj)))
+        return self._keep(rows)
 
     def _advance_effects(self, setpoint: Sequence[float], reading: Sequence[float],
                          q: Sequence[float], qd: Sequence[float]) -> list[float]:
@@ -328,26 +331,12 @@ class JointDrives:
         use_integral = self._use_integral
         h = self._backlash_half
         backlash = h > 0
-        theta: list[float] = []
-        omega: list[float] = []
-        integral: list[float] = []
-        limited: list[float] = []
-        saturated: list[bool] = []
-        tau_link: list[float] = []
+        rows: list[_JointRow] = []
         for (r, y, w, th, integ, v, qj, qdj, (kp, kd, ki, lim, low, a, _, D, _),
              (K_out, inv_out, offset_out, K_in, inv_in, friction)) in zip(
                 setpoint, reading, self._omega, self._theta, self._integral, self._walk, q,
                 qd, self._consts, self._effect_consts, strict=True):
-            err = r - y
-            tau = kp * err - kd * w
-            if use_integral:
-                tau = tau + ki * integ
-            t = low if tau < low else tau
-            t = lim if t > lim else t
-            sat = t != tau
-            if use_integral:
-                # conditional integration: no windup while the torque is at its limit
-                integ = integ + (0.0 if sat else err) * Ts
+            t, sat, integ = _controller(r - y, w, integ, kp, kd, ki, lim, low, use_integral, Ts)
             x0 = th - qj
             if backlash and abs(x0) <= h:
                 K, offset, inv = K_in, 0.0, inv_in
@@ -363,16 +352,19 @@ class JointDrives:
             # sticks if friction can stop it within the sample, else slides against it
             w_new = 0.0 if abs(free) <= stop else free - (1.0 if free > 0 else -1.0) * stop
             th_new = th + Ts * w_new
-            theta.append(th_new)
-            omega.append(w_new)
-            integral.append(integ)
-            limited.append(t)
-            saturated.append(sat)
-            tau_link.append(K * (th_new - qj) - offset + D * (w_new - qdj))
+            rows.append((th_new, w_new, integ, t, sat,
+                         K * (th_new - qj) - offset + D * (w_new - qdj)))
         if self._walking:
             a_w, b_w = self._walk_a, self._walk_b
             self._walk = [a_w * v + b_w * n for v, n in zip(self._walk, self._draw_row(),
                                                              strict=True)]
-        self._theta, self._omega, self._integral = theta, omega, integral
-        self._motor_torque, self._saturated = limited, saturated
-        return tau_link
+        return self._keep(rows)
+
+    def _keep(self, rows: list[_JointRow]) -> list[float]:
+        """Take one sample's per-joint results as the drives' state; the link torques."""
+        self._theta = [row[0] for row in rows]
+        self._omega = [row[1] for row in rows]
+        self._integral = [row[2] for row in rows]
+        self._motor_torque = [row[3] for row in rows]
+        self._saturated = [row[4] for row in rows]
+        return [row[5] for row in rows]
