@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from conftest import ARM6
 
+from conftest import ARM6
 from vision_rc.apps.cell import main
 from vision_rc.apps.run import joint_via_points
 from vision_rc.cellsetup.init import CAMERA_ERROR, CellInit, init_cell

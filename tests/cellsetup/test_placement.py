@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import ARM6
 
+from conftest import ARM6
 from vision_rc.cellsetup.init import marker_intrinsics
 from vision_rc.cellsetup.placement import (
     Placement,

@@ -5,8 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from conftest import ARM6
 
+from conftest import ARM6
 from vision_rc.cellsetup.urdf import arm_chain, prepare_urdf, resolve_mesh
 from vision_rc.errors import ConfigError
 from vision_rc.kinematics import RobotModel
