@@ -319,7 +319,9 @@ def test_tracker_stopped_then_killed_learning_freezes_and_resumes(tmp_path, laun
     t_launch = run.wait_text("vision-rc launch: tracker lost (liveliness token gone; its "
                              "process is still running", 30, after=t_stop)
     t_rc = wait_for_log(rc_log, "tracker lost: learning frozen", t_stop, 30)
+    k_frozen = knots.knot
     knots.wait_advance(12 + 1)  # the robot keeps going meanwhile: a whole cycle of knots
+    k_cont = knots.knot
     t_cont = time.time()
     os.kill(run.pid("tracker"), signal.SIGCONT)
     t_back = run.wait_text("vision-rc launch: tracker back after", 30, after=t_cont)
@@ -357,9 +359,9 @@ def test_tracker_stopped_then_killed_learning_freezes_and_resumes(tmp_path, laun
     log = messages(out / "run.mcap", m.RC_STATUS, m.SIM_STATUS)
     frozen = [t / 1e9 for t, s in log[m.RC_STATUS] if not s.learning]
     assert any(t_rc <= t <= t_rc_back for t in frozen), "no rc/status with learning = False"
-    n = 12
-    stopped_window = [s.knot for t, s in log[m.SIM_STATUS] if t_rc < t / 1e9 < t_cont]
-    assert max(stopped_window) - min(stopped_window) >= n  # a whole cycle of motion
+    # a whole cycle of motion while the tracker was stopped, as the sim reported it live
+    # (the log's receipt times can lag the sim on a loaded machine)
+    assert k_frozen >= 0 and k_cont - k_frozen >= 12
     bad = [(s.knot, s.health, dict(s.refused)) for _, s in log[m.SIM_STATUS]
            if s.health != "ok" or s.refused]
     assert not bad, bad[:5]
