@@ -381,6 +381,12 @@ def test_tracker_stopped_then_killed_learning_freezes_and_resumes(tmp_path, laun
 # --------------------------------------------------------------------------- sim
 
 
+#: how long a resumed sim may take to complete a cycle before the test calls it stuck (a
+#: hang guard: the wait ends at the first complete cycle; a cycle of the short cell is 1.2 s
+#: of sim time)
+RESUME_GUARD_S = 180.0
+
+
 @pytest.fixture(scope="module")
 def sim_stopped(tmp_path_factory) -> Iterator[dict]:
     """A cell whose sim is SIGSTOPped for 4 s, SIGCONTed, then SIGKILLed."""
@@ -400,8 +406,14 @@ def sim_stopped(tmp_path_factory) -> Iterator[dict]:
         os.kill(run.pid("sim"), signal.SIGCONT)
         t_back = run.wait_text("vision-rc launch: sim back after", 30, after=t_cont)
         rows_before = sum(1 for _, ln in run.lines if re.match(r"^\s*\d+\s+[\d-]", ln))
-        time.sleep(8.0)  # time for a cycle or more, if the cell picks up again
-        rows_after = sum(1 for _, ln in run.lines if re.match(r"^\s*\d+\s+[\d-]", ln))
+        # until the cell completes a cycle again, as soon as it does; RESUME_GUARD_S only
+        # guards against a cell that never picks up (launch's own files keep growing then,
+        # so no-progress cannot tell)
+        deadline = time.monotonic() + RESUME_GUARD_S
+        rows_after = rows_before
+        while rows_after <= rows_before and time.monotonic() < deadline:
+            time.sleep(0.2)
+            rows_after = sum(1 for _, ln in run.lines if re.match(r"^\s*\d+\s+[\d-]", ln))
         t_kill = time.time()
         os.kill(run.pid("sim"), signal.SIGKILL)
         t_dead = run.wait_text("vision-rc launch: sim exited with -9; stopping the set", 60,
