@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from vision_rc.apps.entry import free_entry
+from vision_rc.apps.entry import free_port
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "benchmarks"))
@@ -30,8 +30,7 @@ CYCLES = 6
 
 
 def test_realtime_on_saturated_cores_holds_ramps_back_and_completes(tmp_path):
-    port = int(free_entry().rsplit(":", 1)[1])
-    run = run_cell(tmp_path / "loaded", short_cell(tmp_path), port=port, cycles=CYCLES,
+    run = run_cell(tmp_path / "loaded", short_cell(tmp_path), port=free_port(), cycles=CYCLES,
                    burn=os.cpu_count() or 2)
     text = (tmp_path / "loaded" / "launch.out").read_text()
     print(f"\n[load] {run}")

@@ -18,14 +18,10 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from vision_rc.apps.entry import free_entry
+from vision_rc.apps.entry import free_port  # noqa: F401 -- the process tests take it from here
 
 ROOT = Path(__file__).resolve().parents[2]
 
-
-def free_port() -> int:
-    """A loopback port nothing listens on now (tests run in parallel: none has a fixed one)."""
-    return int(free_entry().rsplit(":", 1)[1])
 DATA = ROOT / "tests" / "data"
 
 

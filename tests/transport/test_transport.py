@@ -8,7 +8,7 @@ import threading
 
 import pytest
 
-from vision_rc.apps.entry import free_entry
+from vision_rc.apps.entry import free_port
 from vision_rc.errors import ConfigError
 from vision_rc.wire import messages as m
 from vision_rc.wire.transport import (
@@ -19,7 +19,7 @@ from vision_rc.wire.transport import (
 )
 
 #: not 7447 (a running demo), nor any other test's (the tests run in parallel)
-PORT = int(free_entry().rsplit(":", 1)[1])
+PORT = free_port()
 
 
 @pytest.fixture(params=["memory", "zenoh"])

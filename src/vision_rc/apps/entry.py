@@ -29,12 +29,17 @@ __all__ = ["AUTO_ENTRY", "EntryLock", "claim_entry", "entry_lock_path", "free_en
 AUTO_ENTRY = "auto"
 
 
-def free_entry(host: str = "127.0.0.1") -> str:
-    """A loopback entry endpoint on a port nothing listens on now (``--entry auto``)."""
+def free_port(host: str = "127.0.0.1") -> int:
+    """A TCP port on ``host`` that nothing listens on now."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
         sock.bind((host, 0))
-        port = sock.getsockname()[1]
-    return f"tcp/{host}:{port}"
+        port: int = sock.getsockname()[1]
+    return port
+
+
+def free_entry(host: str = "127.0.0.1") -> str:
+    """A loopback entry endpoint on a port nothing listens on now (``--entry auto``)."""
+    return f"tcp/{host}:{free_port(host)}"
 
 
 def entry_lock_path(entry: str) -> Path:
