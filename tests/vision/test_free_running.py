@@ -14,6 +14,7 @@ from vision_rc.config.launch import load_launch_file
 from vision_rc.sim.marker_scene import FloatingMarkerScene
 from vision_rc.sim.renderer import CameraNoise
 from vision_rc.task.desired import DesiredPath
+from vision_rc.task.via_frames import WindowClosed, fuse_window
 from vision_rc.transforms import invert, pose_error
 from vision_rc.vision.intrinsics import CameraIntrinsics
 from vision_rc.vision.markers import MarkerSpec
@@ -88,8 +89,12 @@ def _run_tracker(launch, stream):
     errors: list[tuple[int, m.PoseError]] = []  # (frame stamp, error)
 
     def drain() -> None:
+        last = None  # the stamp of the last frame measured (a window's: the last of it)
         while (item := service.pairer.knot_frames.try_recv()) is not None:
-            errors.append((item[0], service.measure_knot(item)))
+            if not isinstance(item, WindowClosed):
+                last = item[0]
+            if (error := service.measure_knot(item)) is not None:
+                errors.append((last, error))
 
     for stamp, frame, _truth in stream:
         service.pairer.on_rgb(m.RgbImage(stamp, frame.rgb).encode())
@@ -174,8 +179,53 @@ def test_a_frame_on_the_instant_takes_the_via_point_itself_bit_for_bit(launch, s
         at = s.via_stamp(0, via)
         item = (at, frame.rgb, frame.depth, None)  # routed by its stamp
         ours = service.measure_knot(item)
+        assert ours is not None
         theirs = reference.process(service.frame(at, frame.rgb, frame.depth),
                                    ViaPoint(via, task.base_T_marker[via], 0))
         assert ours.accepted and theirs.accepted
         np.testing.assert_array_equal(ours.error, theirs.error)
         np.testing.assert_array_equal(service.desired_pose(via, 0), task.base_T_marker[via])
+
+
+def test_a_window_fuses_every_frame_within_it_into_one_error_per_via_point(launch, stream):
+    """``[tracker] via_window_ms``: every frame within 40 ms of an instant (2-3 of the
+    31 ms camera's) is measured against the desired path at its own instant, and the
+    via-point's one error is :func:`fuse_window` of theirs, published when the window is
+    closed; the same frames through a tracker of their own give the same numbers."""
+    from vision_rc.services.tracker import TrackerService
+    from vision_rc.vision.tracker import Tracker, ViaPoint
+
+    windowed = launch.with_overrides({"tracker.via_window_ms": 40.0})
+    service, errors, _poses = _run_tracker(windowed, stream)
+    s, n = launch.schedule, launch.cell_config.n
+    assert [e.via_index for _, e in errors] == list(range(n))  # one each, in order
+    assert all(e.cycle == 0 and e.accepted for _, e in errors)
+    reference = Tracker(TrackerService(windowed, MemoryBus().transport()).knot_tracker.config)
+    in_windows = 0
+    for _, e in errors:
+        at = s.via_stamp(0, e.via_index)
+        assert e.stamp_ns == at
+        frames = [(stamp - at, frame) for stamp, frame, _truth in stream
+                  if abs(stamp - at) <= 40 * MS]
+        assert 2 <= len(frames) <= 3
+        in_windows += len(frames)
+        theirs = [reference.process(service.frame(at + offset, frame.rgb, frame.depth),
+                                    ViaPoint(e.via_index,
+                                             service.desired_pose(e.via_index, offset), 0))
+                  for offset, frame in frames]
+        expected = fuse_window([o for o, _f in frames], np.array([r.error for r in theirs]))
+        np.testing.assert_array_equal(e.error, expected)
+        np.testing.assert_allclose(e.error[:3], OFFSET[:3], atol=NOISE_M)
+    assert service.windows == n and service.window_frames == in_windows
+
+
+def test_a_window_over_half_a_knot_or_with_a_tolerance_is_refused_naming_the_setting(launch):
+    from vision_rc.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"\[tracker\]: via_window_ms = 50 ms.*half the knot"):
+        launch.with_overrides({"tracker.via_window_ms": 50.0})
+    with pytest.raises(ConfigError, match="via_window_ms and via_tolerance_ms are both set"):
+        launch.with_overrides({"tracker.via_window_ms": 20.0,
+                               "tracker.via_tolerance_ms": 10.0})
+    with pytest.raises(ConfigError, match=r"\[sim\]: via_frame_rate_hz = 0"):
+        launch.with_overrides({"tracker.via_window_ms": 20.0, "sim.via_frame_rate_hz": 0})

@@ -119,7 +119,7 @@ def _overrides(args: argparse.Namespace) -> list[str]:
     for flag, value in (("--seed", args.seed), ("--entry", args.entry), ("--T", args.T),
                         ("--n", args.n), ("--kp", args.kp), ("--degree", args.degree),
                         ("--mode", args.mode), ("--camera-rate", args.camera_rate_hz),
-                        ("--cell", args.cell)):
+                        ("--via-window", args.via_window_ms), ("--cell", args.cell)):
         if value is not None:
             out += [flag, str(value)]
     if args.zenoh_config is not None:
@@ -375,6 +375,10 @@ def build_parser() -> argparse.ArgumentParser:
                              "wall clock), overrides the cell file")
     parser.add_argument("--camera-rate", type=float, dest="camera_rate_hz",
                         help="free-running camera rate (Hz, 0 = via-point frames only)")
+    parser.add_argument("--via-window", type=float, dest="via_window_ms", metavar="MS",
+                        help="fuse every frame within MS of a via-point instant into its "
+                             "measurement ([tracker] via_window_ms; the sim renders them at "
+                             "30 Hz)")
     parser.add_argument("--remote", nargs="+", default=[], metavar="SERVICE",
                         choices=("sim", "tracker", "rc"),
                         help="services of the launch file that run on another host: not "

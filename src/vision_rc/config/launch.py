@@ -213,6 +213,9 @@ class LaunchFile:
                   "n": cfg.n, "T": cfg.T, "Ts": cfg.Ts, "kp": cfg.kp, "seed": self.seed}
         if cfg.path_file is not None:  # the Fig. 15 run's header (and summary) is unchanged
             header["path"] = cfg.path_file.name
+        window = self.raw.get("tracker", {}).get("via_window_ms")
+        if window:  # without a window the header (and summary) is unchanged
+            header["via_window_ms"] = window
         return header
 
     def with_overrides(self, overrides: Mapping[str, Any]) -> LaunchFile:
@@ -305,8 +308,8 @@ LAUNCH_FIELDS: dict[str, tuple[str, ...]] = {
            "outlier_gate_m",
            "outlier_gate_deg", "step_persist", "learned", "learning", "save_learned",
            "gain_schedule"),
-    "sim": ("mode", "camera_rate_hz", "truth_rate_hz", "camera"),
-    "tracker": ("via_tolerance_ms",),  # read by vision_rc.services.tracker.via_tolerance_ns
+    "sim": ("mode", "camera_rate_hz", "truth_rate_hz", "camera", "via_frame_rate_hz"),
+    "tracker": ("via_tolerance_ms", "via_window_ms"),  # read by vision_rc.config.via_window
     "recorder": ("compression",),
     "faults": ("marker_hidden_share", "camera_bump_at_s", "camera_bump_m", "camera_bump_deg",
                "tracker_outlier_share"),
@@ -319,7 +322,8 @@ CLI_OVERRIDES: dict[str, str] = {
     "n": "scenario.n", "T": "scenario.T", "degree": "rc.degree", "kp": "rc.kp",
     "mode": "sim.mode", "camera_rate_hz": "sim.camera_rate_hz", "seed": "cell.seed",
     "lead_in_s": "scenario.lead_in_s", "warm_up_s": "scenario.warm_up_s", "cell": "cell.name",
-    "entry": "cell.entry", "zenoh_config": "cell.zenoh_config"}
+    "entry": "cell.entry", "zenoh_config": "cell.zenoh_config",
+    "via_window_ms": "tracker.via_window_ms"}
 
 
 def with_cli_overrides(launch: LaunchFile, args: Any) -> LaunchFile:
@@ -439,6 +443,9 @@ def _parse(data: dict[str, Any], p: Path) -> LaunchFile:
         lf.transport  # noqa: B018 -- validates cell name and entry endpoint
     except ConfigError as exc:
         raise ConfigError(f"{where} [cell]: {exc}") from None
+    from vision_rc.config.via_window import via_frame_period_samples, via_window_ns
+
+    via_window_ns(lf), via_frame_period_samples(lf)  # refused here, not when the services start
     return lf
 
 

@@ -72,6 +72,10 @@ def base_parser(service: str, description: str) -> argparse.ArgumentParser:
                         help="how the run keeps time (lockstep or realtime), overrides the file")
     parser.add_argument("--camera-rate", type=float, dest="camera_rate_hz",
                         help="free-running camera rate (Hz, 0 = via-point frames only)")
+    parser.add_argument("--via-window", type=float, dest="via_window_ms", metavar="MS",
+                        help="fuse every frame within MS of a via-point instant into its "
+                             "measurement ([tracker] via_window_ms; the sim renders them at "
+                             "30 Hz)")
     parser.add_argument("--lead-in", type=float, dest="lead_in_s",
                         help="home -> path lead-in (s)")
     parser.add_argument("--warm-up", type=float, dest="warm_up_s",

@@ -47,7 +47,10 @@ and every ``1 / camera_rate_hz``, so the time of physics, rendering, encoding an
 scoring can be told apart (logged at exit). Joint states and ``tf`` go with every frame;
 with a free-running camera slower than the adapter contract's 10 Hz
 (``MIN_JOINT_STATE_RATE_HZ``, e.g. the 2 Hz of ``services/cell.toml``) also every
-100 ms of sim time between the frames, without one.
+100 ms of sim time between the frames, without one. With ``[tracker] via_window_ms``
+set, the frames of each via-point's window come too: every ``1 / [sim]
+via_frame_rate_hz`` (30 Hz by default) from the instant out to the window's edges
+(:mod:`vision_rc.config.via_window`), untagged, as a real camera's frames would be.
 
 While it waits for setpoints the sim repeats its status every
 :data:`STATUS_HEARTBEAT_S` with the message ``"waiting for setpoints"`` and where its
@@ -72,6 +75,7 @@ from scipy.spatial.transform import Rotation
 
 from vision_rc.adapters.contract import MIN_JOINT_STATE_RATE_HZ
 from vision_rc.config.launch import LaunchFile
+from vision_rc.config.via_window import via_frame_period_samples, via_window_ns
 from vision_rc.core.bspline import periodic_control_points, sample_periodic
 from vision_rc.errors import DecodeError, FaultError
 from vision_rc.kinematics.urdf_scene import RobotScene
@@ -84,6 +88,7 @@ from vision_rc.services.base import (
 )
 from vision_rc.task.path import Task
 from vision_rc.task.schedule import Schedule
+from vision_rc.task.via_frames import WindowFrames
 from vision_rc.transforms import invert, pose_error
 from vision_rc.wire import messages as msg
 from vision_rc.wire.auth import AUTH_DETAIL, ChunkVerifier, RunSecret
@@ -167,6 +172,10 @@ class SimService:
         #: frames, as with a faster camera or none, ``camera_rate_hz = 0``)
         state_period = max(1, int(1.0 / (MIN_JOINT_STATE_RATE_HZ * cfg.Ts) + 1e-9))
         self.state_period = state_period if self.frame_period > state_period else 0
+        #: the frames of each via-point's window (``[tracker] via_window_ms``), if any
+        period = via_frame_period_samples(launch)
+        reach = via_window_ns(launch) // self.schedule.Ts_ns // period * period
+        self.window_frames = WindowFrames(self.schedule, reach, period) if reach else None
         self._last_frame_sample = -1
         self.timing: defaultdict[str, float] = defaultdict(float)
         self.frames = 0
@@ -287,6 +296,8 @@ class SimService:
             events.append(-(-k // self.state_period) * self.state_period)
         N = self.schedule.N
         events.append(-(-k // N) * N)
+        if self.window_frames is not None:
+            events.append(self.window_frames.next_due(k))
         return min(events)
 
     def advance(self, until: int) -> None:
@@ -320,7 +331,8 @@ class SimService:
         clock = time.perf_counter
         if k != self._last_frame_sample:
             tag = self.schedule.via_at(k)
-            free = self.frame_period and k % self.frame_period == 0
+            free = ((self.frame_period and k % self.frame_period == 0)
+                    or (self.window_frames is not None and self.window_frames.due(k)))
             if tag is None and not free and self.state_period and k % self.state_period == 0:
                 free, render = True, False  # a joint state only: no frame due here
             else:

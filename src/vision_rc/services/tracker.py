@@ -14,7 +14,12 @@ within ``[tracker] via_tolerance_ms`` of the launch file (default: half the came
 frame period, measured from the stamps). A frame off the instant is measured against the
 desired path at its own instant (:class:`~vision_rc.task.desired.DesiredPath`, the
 periodic B-spline through the via-points), and its error is that via-point's error,
-stamped with the via-point's instant (docs/architecture.md §4). Free-running frames go
+stamped with the via-point's instant (docs/architecture.md §4). With ``[tracker]
+via_window_ms`` every frame within that of the instant is measured
+(:class:`~vision_rc.task.via_frames.ViaFrameWindow`) and their errors are fused into the
+via-point's one (:func:`~vision_rc.task.via_frames.fuse_window`), published when the window
+is closed; refused frames are left out, and a window without an accepted frame is a
+refusal with the most frequent reason. Free-running frames go
 through a ring of one (only the latest is measured, by a second tracker) and feed
 ``tracker/pose`` for display.
 
@@ -40,11 +45,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vision_rc.config.launch import LaunchFile
-from vision_rc.config.validate import number, table
+from vision_rc.config.via_window import via_tolerance_ns, via_window_ns
 from vision_rc.errors import ConfigError, DecodeError
 from vision_rc.services.base import base_parser, serve, wait_for_consumers
 from vision_rc.task.desired import DesiredPath
-from vision_rc.task.via_frames import ViaFrameSelector, ViaMatch
+from vision_rc.task.via_frames import (
+    ViaFrameSelector,
+    ViaFrameWindow,
+    ViaMatch,
+    WindowClosed,
+    fuse_window,
+)
 from vision_rc.wire import messages as msg
 from vision_rc.wire.transport import Mailbox, Transport
 
@@ -114,18 +125,21 @@ class FramePairer:
 
     ``selector`` decides which frames are via-point frames (:class:`ViaFrameSelector`:
     the nearest frame within the tolerance of each via-point instant; they go to
-    ``knot_frames`` with their :class:`ViaMatch`). A plain predicate of the stamp routes
-    the frames it accepts with no match (their via-point is then the one at their stamp).
+    ``knot_frames`` with their :class:`ViaMatch`; :class:`ViaFrameWindow`: every frame in
+    each via-point's window, followed by a :class:`WindowClosed` in the same FIFO). A
+    plain predicate of the stamp routes the frames it accepts with no match (their
+    via-point is then the one at their stamp).
     The rest go to ``latest``, a ring of one.
     """
 
-    def __init__(self, selector: ViaFrameSelector[FramePair] | Callable[[int], bool],
+    def __init__(self, selector: (ViaFrameSelector[FramePair] | ViaFrameWindow[FramePair]
+                                  | Callable[[int], bool]),
                  keep: int = 8) -> None:
         self._selector = selector
         self._halves: OrderedDict[int, dict[str, RgbPixels | DepthMetres]] = OrderedDict()
         self._lock = threading.Lock()
         self._keep = keep
-        self.knot_frames: Mailbox[KnotFrame] = Mailbox()
+        self.knot_frames: Mailbox[KnotFrame | WindowClosed] = Mailbox()
         self.latest: Mailbox[FramePair] = Mailbox(1)
         self.refused: Counter[str] = Counter()
         self.wake = threading.Event()
@@ -165,37 +179,33 @@ class FramePairer:
             del self._halves[stamp]
             frame: FramePair = (stamp, cast(RgbPixels, entry["rgb"]),
                                 cast(DepthMetres, entry["depth"]))
-            if isinstance(self._selector, ViaFrameSelector):
-                decided = self._selector.offer(stamp, frame)
+            decided: list[tuple[FramePair, ViaMatch | None] | WindowClosed]
+            if isinstance(self._selector, ViaFrameSelector | ViaFrameWindow):
+                decided = list(self._selector.offer(stamp, frame))
             else:
                 decided = [(frame, _BY_STAMP if self._selector(stamp) else None)]
         self._route(decided)
 
     def flush(self) -> None:
         """Hand on a frame the selector holds (the stream has ended: an offline replay)."""
-        if isinstance(self._selector, ViaFrameSelector):
+        if isinstance(self._selector, ViaFrameSelector | ViaFrameWindow):
             with self._lock:
-                decided = self._selector.flush()
+                decided: list[tuple[FramePair, ViaMatch | None] | WindowClosed] = list(
+                    self._selector.flush())
             self._route(decided)
 
-    def _route(self, decided: list[tuple[FramePair, ViaMatch | None]]) -> None:
-        for frame, match in decided:
+    def _route(self, decided: list[tuple[FramePair, ViaMatch | None] | WindowClosed]) -> None:
+        for entry in decided:
+            if isinstance(entry, WindowClosed):
+                self.knot_frames.put(entry)
+                continue
+            frame, match = entry
             if match is None:
                 self.latest.put(frame)
             else:
                 self.knot_frames.put((*frame, None if match is _BY_STAMP else match))
         if decided:
             self.wake.set()
-
-
-def via_tolerance_ns(launch: LaunchFile) -> int | None:
-    """``[tracker] via_tolerance_ms`` of the launch file in ns (None: not set, half the
-    camera's frame period measured from the frames' stamps)."""
-    where = f"{launch.path} [tracker]"
-    settings = table(launch.raw, "tracker", where)
-    if "via_tolerance_ms" not in settings:
-        return None
-    return round(number(settings, "via_tolerance_ms", 0.0, where, 0.0) * 1e6)
 
 
 class TrackerService:
@@ -221,14 +231,25 @@ class TrackerService:
         self.desired = DesiredPath(task.base_vectors, self.schedule.degree, self.schedule.N)
         self.pose_pub = transport.publisher(msg.TRACKER_POSE)
         self.error_pub = transport.publisher(msg.TRACKER_ERROR)
-        try:
-            selector: ViaFrameSelector[FramePair] = ViaFrameSelector(
-                self.schedule, via_tolerance_ns(launch))
-        except ConfigError as exc:
-            raise ConfigError(f"{launch.path} [tracker] via_tolerance_ms: {exc}") from None
+        #: ``[tracker] via_window_ms`` (ns): 0, the nearest frame measures a via-point
+        self.window_ns = via_window_ns(launch)
+        selector: ViaFrameSelector[FramePair] | ViaFrameWindow[FramePair]
+        if self.window_ns:
+            selector = ViaFrameWindow(self.schedule, self.window_ns)
+        else:
+            try:
+                selector = ViaFrameSelector(self.schedule, via_tolerance_ns(launch))
+            except ConfigError as exc:
+                raise ConfigError(f"{launch.path} [tracker] via_tolerance_ms: {exc}") from None
         self.selector = selector
         self.pairer = FramePairer(selector)
-        self.measured = 0
+        #: the measured frames of the open window(s): key -> [(offset ns, result)]
+        self._window: dict[tuple[int, int], list[tuple[int, TrackResult]]] = {}
+        #: frames fused into the via-point errors, and the windows fused
+        self.window_frames = 0
+        self.windows = 0
+        self.measured = 0  # via-point errors published
+        self.knot_frames_measured = 0
         #: via-point frames measured off their instant, and the largest |offset| (ns)
         self.off_instant = 0
         self.largest_offset_ns = 0
@@ -257,10 +278,14 @@ class TrackerService:
         pose: NDArray[np.float64] = self.task.pose_from_vector(vector)
         return pose
 
-    def measure_knot(self, item: KnotFrame) -> msg.PoseError:
+    def measure_knot(self, item: KnotFrame | WindowClosed) -> msg.PoseError | None:
         """One via-point frame: its error against the desired path at the frame's instant
         (the via-point itself for a frame on the instant), keyed and stamped as that
-        via-point's error."""
+        via-point's error. In a window (``[tracker] via_window_ms``) a frame is only
+        measured and kept (None), and the :class:`WindowClosed` after the window's frames
+        publishes their fused error."""
+        if isinstance(item, WindowClosed):
+            return self._close_window(item.key)
         stamp, rgb, depth, match = item
         if match is None:
             tag = self.schedule.via_at_stamp(stamp)
@@ -275,12 +300,39 @@ class TrackerService:
             self.largest_offset_ns = max(self.largest_offset_ns, abs(match.offset_ns))
         via = self._via(via_index, self.desired_pose(via_index, match.offset_ns), cycle)
         result = self.knot_tracker.process(frame, via)
+        self.knot_frames_measured += 1
         self._publish_pose(result)
+        if self.window_ns:
+            self._window.setdefault(match.key, []).append((match.offset_ns, result))
+            return None
+        error = result.error if result.accepted else None
+        return self._publish_error(cycle, via_index, error, _quality(result),
+                                   str(result.reason) if result.reason is not None
+                                   else "no_error")
+
+    def _close_window(self, key: tuple[int, int]) -> msg.PoseError:
+        """The fused error of via-point ``key``'s window (:func:`fuse_window` of its
+        accepted frames), or a refusal with the most frequent reason of its frames."""
+        results = self._window.pop(key, [])
+        used = [(offset, r) for offset, r in results if r.accepted and r.error is not None]
+        self.windows += 1
+        self.window_frames += len(used)
+        if not used:
+            reasons = Counter(str(r.reason) if r.reason is not None else "no_error"
+                              for _o, r in results)
+            reason = reasons.most_common(1)[0][0] if reasons else "no_frame"
+            return self._publish_error(*key, None, 0.0, reason)
+        error = fuse_window([o for o, _r in used], np.array([r.error for _o, r in used]))
+        quality = float(np.mean([_quality(r) for _o, r in used]))
+        return self._publish_error(*key, error, quality, "")
+
+    def _publish_error(self, cycle: int, via_index: int, error: NDArray[np.float64] | None,
+                       quality: float, reason: str) -> msg.PoseError:
+        """Publish the error of via-point ``via_index`` of ``cycle`` (None: a refusal for
+        ``reason``), with a fault-injected outlier added where the seed says so."""
         # the rc keys (and checks) an error by its via-point's instant
         via_stamp = self.schedule.via_stamp(cycle, via_index)
-        if result.accepted and result.error is not None:
-            quality = _quality(result)
-            error = result.error
+        if error is not None:
             wrong = injected_outlier(self.seed, self.outlier_share, cycle, via_index)
             if wrong is not None:
                 error = error + wrong
@@ -289,9 +341,7 @@ class TrackerService:
                             via_index, np.round(wrong, 4).tolist())
             out = msg.PoseError(via_stamp, cycle, via_index, error, quality, True, "")
         else:
-            reason = str(result.reason) if result.reason is not None else "no_error"
-            out = msg.PoseError(via_stamp, cycle, via_index, np.zeros(6), 0.0, False,
-                                reason)
+            out = msg.PoseError(via_stamp, cycle, via_index, np.zeros(6), 0.0, False, reason)
         self.error_pub.put(out.encode())
         self.measured += 1
         return out
@@ -327,7 +377,7 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event) -> int:
             t0 = time.perf_counter()
             result = service.measure_knot(item)
             busy += time.perf_counter() - t0
-            if not result.accepted:
+            if result is not None and not result.accepted:
                 log.info("cycle %d via %d refused: %s", result.cycle, result.via_index,
                          result.reason)
             continue
@@ -347,13 +397,16 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event) -> int:
                  service.injected)
     counts = dict(service.knot_tracker.counters)
     log.info("tracker stopped: %d via-point frames %s; frames refused on the wire %s",
-             service.measured, counts, dict(pairer.refused))
-    if service.off_instant:
+             service.knot_frames_measured, counts, dict(pairer.refused))
+    if service.window_ns:
+        log.info("via-point windows of +-%.1f ms: %d windows fused from %d accepted frames",
+                 1e-6 * service.window_ns, service.windows, service.window_frames)
+    elif service.off_instant and isinstance(service.selector, ViaFrameSelector):
         log.info("free-running camera: %d via-point frames off their instant (within %.1f "
                  "ms, the largest %.1f ms off), measured against the desired path there",
                  service.off_instant, 1e-6 * service.selector.tolerance_ns,
                  1e-6 * service.largest_offset_ns)
-    total = service.measured + frames
+    total = service.knot_frames_measured + frames
     log.info("timing: detect+pose %.2f s for %d frames (%.1f ms/frame), %d free-running frames "
              "dropped by the ring of one", busy, total, 1e3 * busy / max(1, total),
              pairer.latest.dropped)
