@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 from pathlib import Path
@@ -85,6 +86,27 @@ def test_same_seed_same_summary(tmp_path):
     second, out2 = _launch(tmp_path, port, "--cycles", "2", "--quiet", name="b")
     assert first.returncode == 0 and second.returncode == 0, first.stderr + second.stderr
     assert (out1 / "summary.json").read_text() == (out2 / "summary.json").read_text()
+
+
+def test_a_via_point_window_fuses_the_sims_30_hz_frames_around_each_instant(tmp_path):
+    """``--via-window 33`` on 100 ms knots: the sim renders the frames 33 ms either side of
+    each via-point instant too (a 30 Hz camera's), the tracker fuses the three into each
+    via-point's one error, and the cell learns as it does from one frame."""
+    proc, out = _launch(tmp_path, free_port(), "--cycles", "2", "--quiet", "--via-window", "33")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["via_window_ms"] == 33.0
+    before, after = (c["true"]["knot_pos_rms"] for c in summary["cycles"])
+    assert before > 0.01 and after < before / 3
+    tracker_log = (out / "logs" / "tracker.log").read_text()
+    fused = re.search(r"via-point windows of \+-33\.0 ms: (\d+) windows fused from (\d+) "
+                      r"accepted frames", tracker_log)
+    assert fused is not None, tracker_log[-2000:]
+    windows, frames = int(fused[1]), int(fused[2])
+    assert windows >= 24 and frames == 3 * windows  # 2 cycles of 12; none refused
+    run = read_run(out / "run.mcap")
+    # one error per window, not per frame (the last may be cut off by the stop)
+    assert windows - 1 <= run.topics[m.TRACKER_ERROR] <= windows
 
 
 def test_sigint_stops_the_set_in_order_and_exits_0(tmp_path, processes):

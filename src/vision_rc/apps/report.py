@@ -230,8 +230,9 @@ def summary(run: RunLog, max_cycles: int | None = None) -> dict[str, Any]:
     """The docs/architecture.md §7 summary of the complete cycles (at most ``max_cycles``)."""
     keys = ("scenario", "space", "degree", "n", "T", "Ts", "kp", "seed")
     out: dict[str, Any] = {k: run.meta.get(k) for k in keys}
-    if "path" in run.meta:  # a path file (a Fig. 15 run's summary has no "path")
-        out["path"] = run.meta["path"]
+    for key in ("path", "via_window_ms"):  # only when set: else the summary is unchanged
+        if key in run.meta:  # a path file; fused via-point windows
+            out[key] = run.meta[key]
     cycles = run.scorer.complete_cycles()
     if max_cycles is not None:
         cycles = cycles[:max_cycles]
