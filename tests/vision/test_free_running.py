@@ -229,3 +229,35 @@ def test_a_window_over_half_a_knot_or_with_a_tolerance_is_refused_naming_the_set
                                "tracker.via_tolerance_ms": 10.0})
     with pytest.raises(ConfigError, match=r"\[sim\]: via_frame_rate_hz = 0"):
         launch.with_overrides({"tracker.via_window_ms": 20.0, "sim.via_frame_rate_hz": 0})
+
+
+def test_a_frame_far_from_its_windows_median_is_left_out_and_a_split_window_refused(launch):
+    """A mis-detection or a flipped pose in one frame of a window must not reach the rc
+    diluted: frames beyond the rc's outlier gate (5 mm, 2 deg) from the window's median
+    are left out; when no frame is left (two frames 20 mm apart) the via-point is refused."""
+    from vision_rc.services.tracker import TrackerService
+    from vision_rc.vision.tracker import Quality, TrackResult
+
+    windowed = launch.with_overrides({"tracker.via_window_ms": 40.0})
+    bus = MemoryBus()
+    published: list[m.PoseError] = []
+    bus.transport().subscribe(m.TRACKER_ERROR,
+                              callback=lambda p: published.append(m.PoseError.decode(p)))
+    service = TrackerService(windowed, bus.transport())
+
+    def accepted(error: list[float]) -> TrackResult:
+        return TrackResult(True, None, Quality(reprojection_px=0.1), error=np.array(error))
+
+    near = [[1e-3, 0, 0, 0, 0, 0], [1.1e-3, 0, 0, 0, 0, 0]]
+    flipped = [1e-3, 0, 0, np.radians(20.0), 0, 0]
+    service._window[(0, 3)] = [(-31 * MS, accepted(near[0])), (0, accepted(flipped)),
+                               (31 * MS, accepted(near[1]))]
+    out = service.measure_knot(WindowClosed(0, 3))
+    assert out is not None and out.accepted
+    np.testing.assert_allclose(out.error, fuse_window([-31 * MS, 31 * MS], np.array(near)))
+    assert service.window_outliers == 1 and service.window_frames == 2
+    service._window[(0, 4)] = [(-31 * MS, accepted([0.0] * 6)),
+                               (0, accepted([0.02, 0, 0, 0, 0, 0]))]
+    refused = service.measure_knot(WindowClosed(0, 4))
+    assert refused is not None and not refused.accepted and refused.reason == "window_disagrees"
+    assert [e.accepted for e in published] == [True, False]

@@ -8,7 +8,7 @@ and the services' logs. Options not listed here are passed on to ``vision-rc lau
 (``--paper``, ``--cycles``, ``--seed``, ``--T`` ...).
 
 ``--core`` runs the core's convergence demo on a lagged plant instead (no robot, no
-camera, a second).
+camera, a few seconds).
 """
 
 from __future__ import annotations

@@ -18,8 +18,9 @@ stamped with the via-point's instant (docs/architecture.md §4). With ``[tracker
 via_window_ms`` every frame within that of the instant is measured
 (:class:`~vision_rc.task.via_frames.ViaFrameWindow`) and their errors are fused into the
 via-point's one (:func:`~vision_rc.task.via_frames.fuse_window`), published when the window
-is closed; refused frames are left out, and a window without an accepted frame is a
-refusal with the most frequent reason. Free-running frames go
+is closed; refused frames are left out, and so are accepted ones far from the window's
+median (:data:`WINDOW_SPREAD_M`, :data:`WINDOW_SPREAD_RAD`); a window without a frame
+left is a refusal (the most frequent reason, or ``window_disagrees``). Free-running frames go
 through a ring of one (only the latest is measured, by a second tracker) and feed
 ``tracker/pose`` for display.
 
@@ -76,6 +77,12 @@ FramePair = tuple[int, RgbPixels, DepthMetres]
 KnotFrame = tuple[int, RgbPixels, DepthMetres, ViaMatch | None]
 #: a predicate-routed via-point frame (its via-point is the one at its stamp)
 _BY_STAMP = ViaMatch(-1, -1, 0)
+#: a frame of a via-point window this far from the window's median error (position,
+#: rotation) is left out of it: the rc's own outlier gate (``[rc] outlier_gate_m`` /
+#: ``outlier_gate_deg``) at its defaults; the frames of one window differ by the
+#: tracker's noise (0.03-0.07 mm) and the error's slope along the path (well under 1 mm)
+WINDOW_SPREAD_M = 0.005
+WINDOW_SPREAD_RAD = float(np.radians(2.0))
 #: seconds the loop waits for a frame before it looks at ``stop`` again
 STOP_POLL_S = 0.05
 
@@ -248,6 +255,7 @@ class TrackerService:
         #: frames fused into the via-point errors, and the windows fused
         self.window_frames = 0
         self.windows = 0
+        self.window_outliers = 0
         self.measured = 0  # via-point errors published
         self.knot_frames_measured = 0
         #: via-point frames measured off their instant, and the largest |offset| (ns)
@@ -316,11 +324,24 @@ class TrackerService:
         results = self._window.pop(key, [])
         used = [(offset, r) for offset, r in results if r.accepted and r.error is not None]
         self.windows += 1
+        if used:  # a frame far from the others (a mis-detection, a flip) is left out
+            errors = np.array([r.error for _o, r in used])
+            apart = errors - np.median(errors, axis=0)
+            keep = ((np.linalg.norm(apart[:, :3], axis=1) <= WINDOW_SPREAD_M)
+                    & (np.linalg.norm(apart[:, 3:], axis=1) <= WINDOW_SPREAD_RAD))
+            if not keep.all():
+                self.window_outliers += int((~keep).sum())
+                log.warning("(cycle %d, via %d): %d of %d frames of the window left out, "
+                            "over %.0f mm or %.0f deg from its median", *key,
+                            int((~keep).sum()), len(used), WINDOW_SPREAD_M * 1e3,
+                            np.degrees(WINDOW_SPREAD_RAD))
+            used = [u for u, k in zip(used, keep, strict=True) if k]
         self.window_frames += len(used)
         if not used:
             reasons = Counter(str(r.reason) if r.reason is not None else "no_error"
                               for _o, r in results)
-            reason = reasons.most_common(1)[0][0] if reasons else "no_frame"
+            reason = ("window_disagrees" if any(r.accepted for _o, r in results)
+                      else reasons.most_common(1)[0][0] if reasons else "no_frame")
             return self._publish_error(*key, None, 0.0, reason)
         error = fuse_window([o for o, _r in used], np.array([r.error for _o, r in used]))
         quality = float(np.mean([_quality(r) for _o, r in used]))
@@ -399,8 +420,9 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event) -> int:
     log.info("tracker stopped: %d via-point frames %s; frames refused on the wire %s",
              service.knot_frames_measured, counts, dict(pairer.refused))
     if service.window_ns:
-        log.info("via-point windows of +-%.1f ms: %d windows fused from %d accepted frames",
-                 1e-6 * service.window_ns, service.windows, service.window_frames)
+        log.info("via-point windows of +-%.1f ms: %d windows fused from %d accepted frames "
+                 "(%d left out, far from their window's median)", 1e-6 * service.window_ns,
+                 service.windows, service.window_frames, service.window_outliers)
     elif service.off_instant and isinstance(service.selector, ViaFrameSelector):
         log.info("free-running camera: %d via-point frames off their instant (within %.1f "
                  "ms, the largest %.1f ms off), measured against the desired path there",
