@@ -72,7 +72,7 @@ def main() -> None:
             continue
         E = np.array(list(true[c].values()))
         pos, rot = np.linalg.norm(E[:, :3], axis=1), np.linalg.norm(E[:, 3:], axis=1)
-        print(f"{c:5d} {_rms(E):11.4f} {pos.max() * 1e3:7.4f} {math.degrees(rot.max()):11.4f}")
+        print(f"{c:5d} {_rms(E):11.5f} {pos.max() * 1e3:7.4f} {math.degrees(rot.max()):11.4f}")
     if args.budget is None:
         return
     c0, c1 = args.budget

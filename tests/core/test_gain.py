@@ -55,42 +55,25 @@ def test_the_decreasing_gain_averages_the_noise_down_as_sigma_squared_over_m() -
     schedule = DecreasingGain(N, 1, floor=1e-3)
     true, gains = learn(schedule, rng.normal(0.0, 30.0, N), 14, rng)
     # cycle 0 at k = 1 removes the learnable error: cycle 1's error is one frame's noise,
-    # which still looks like a contraction; once an error does not contract, averaging
-    # starts there at 1 and goes on 1/2, 1/3, ...; once the noise is known an error within
-    # it starts at 1/2 straight away (the cycle at k = 1 before it was the first term)
-    start = np.argmax(gains < 1.0, axis=0)  # the cycle of each average's 1/2
-    assert np.all(start >= 2) and np.mean(start <= 4) == 1.0
-    assert np.mean(start == 2) > 0.2 and np.mean(start == 3) > 0.2  # both ways occur
+    # which still looks like a contraction; once an error does not contract (or lies
+    # within the noise), averaging starts there: 1, then 1/2, 1/3, ...
+    start = np.argmax(gains < 1.0, axis=0) - 1  # the cycle each average starts
+    assert np.all(start >= 1) and np.mean(start <= 3) == 1.0 and np.mean(start == 2) > 0.7
     for i in range(N):
-        np.testing.assert_array_equal(gains[:start[i], i], 1.0)
-        np.testing.assert_allclose(gains[start[i]:, i], 1.0 / np.arange(2, 14 - start[i] + 2))
-    # the oracle: after the last gain-1 step, of cycle s - 1, the error is -v_{s-1}
-    # (variance sigma^2); each 1/m step averages one more: sigma^2 / (j - s + 1) at cycle j
-    for s_ in (2, 3):
-        for j in (4, 6, 9, 13):
-            assert np.var(true[j, start == s_]) == pytest.approx(SIGMA**2 / (j - s_ + 1),
-                                                                  rel=0.25), (s_, j)
-
-
-def test_an_error_within_the_noise_after_a_cycle_at_gain_one_starts_at_one_half() -> None:
-    schedule = DecreasingGain(N, 1, floor=1e-3)
-    rng = np.random.default_rng(2)
-    learn(schedule, np.zeros(N), 4, rng)  # the noise is known now
-    assert schedule.noise is not None
-    schedule.restart()
-    assert schedule.observe(4, 0, [40.0]) == 1.0  # a new error, learned at 1
-    assert schedule.observe(5, 0, [0.5]) == 0.5  # then within the noise: its second term
-    assert schedule.observe(6, 0, [-0.2]) == pytest.approx(1 / 3)
-    assert schedule.observe(4, 1, [40.0]) == 1.0
-    assert schedule.observe(5, 1, [30.0]) == 1.0  # stopped contracting, not noise: 1
-    assert schedule.observe(6, 1, [0.3]) == 0.5
+        np.testing.assert_array_equal(gains[:start[i] + 1, i], 1.0)
+        np.testing.assert_allclose(gains[start[i] + 1:, i],
+                                   1.0 / np.arange(2, 14 - start[i] + 1))
+    # the oracle: after the gain-1 step of cycle s the error is -v_s (variance sigma^2),
+    # then each 1/m step averages one more: variance sigma^2 / (j - s) at cycle j
+    for j in (3, 6, 9, 13):
+        assert np.var(true[j, start == 2]) == pytest.approx(SIGMA**2 / (j - 2), rel=0.2), j
 
 
 def test_one_via_points_gains_follow_fast_then_one_over_m() -> None:
     schedule = DecreasingGain(1, 1, floor=1e-3)
     errors = [100.0, 10.0, 1.0, -0.9, 1.1, -0.3, 0.8]  # contracts, contracts, then noise
     gains = [schedule.observe(j, 0, [e]) for j, e in enumerate(errors)]
-    assert gains == [1.0, 1.0, 1.0, 1.0, 1 / 2, 1 / 3, 1 / 4]  # the noise is not known
+    assert gains == [1.0, 1.0, 1.0, 1.0, 1 / 2, 1 / 3, 1 / 4]
     assert [schedule.phase(0)] == [GainPhase.AVERAGING]
 
 

@@ -176,6 +176,56 @@ def test_late_errors_roll_forward_not_lost() -> None:
     np.testing.assert_allclose(cycle2, expected.control_points, atol=1e-14)  # ... applied once
 
 
+def test_a_revised_error_is_the_error_plus_its_change_late_parts_rolling_forward() -> None:
+    via = _via(n=12, dim=1)
+    e = np.random.default_rng(10).normal(size=(12, 1)) * 0.1
+    change = np.zeros((12, 1))
+    change[3], change[4] = 0.05, -0.02
+    # in time: observe, then revise before any control point of cycle 1 is out
+    rc = BSplineRC(via, r=4)
+    _stream_cycle(rc)
+    for i in range(12):
+        rc.observe(0, i, e[i])
+    rc.revise(0, 3, change[3])
+    rc.revise(0, 4, change[4])
+    expected = BSplineRC(via, r=4)
+    expected.update(e + change)
+    np.testing.assert_allclose(_stream_cycle(rc), expected.control_points, atol=1e-14)
+    # late: five control points of cycle 1 out before the revision; they get it a pass later
+    rc = BSplineRC(via, r=4)
+    _stream_cycle(rc)
+    for i in range(12):
+        rc.observe(0, i, e[i])
+    early = [rc.next_control_point() for _ in range(5)]
+    rc.revise(0, 3, change[3])
+    rc.revise(0, 4, change[4])
+    late = [rc.next_control_point() for _ in range(7)]
+    without = BSplineRC(via, r=4)
+    without.update(e)
+    np.testing.assert_allclose(np.array(early), without.control_points[:5], atol=1e-14)
+    np.testing.assert_allclose(np.array(late), expected.control_points[5:], atol=1e-14)
+    np.testing.assert_allclose(_stream_cycle(rc), expected.control_points, atol=1e-14)
+
+
+def test_revise_refuses_an_error_never_observed_a_stale_one_and_bad_values() -> None:
+    rc = BSplineRC(_via(n=12, dim=2))
+    _stream_cycle(rc)
+    with pytest.raises(ValueError, match="observe it instead"):
+        rc.revise(0, 3, [0.1, 0.0])
+    rc.observe(0, 3, [0.1, 0.0])
+    with pytest.raises(ValueError, match="NaN"):
+        rc.revise(0, 3, [np.nan, 0.0])
+    with pytest.raises(ValueError, match=r"change must have shape \(2,\)"):
+        rc.revise(0, 3, [0.0])
+    rc.observe(0, 4, [0.1, 0.0])
+    _stream_cycle(rc)
+    rc.observe(1, 4, [0.1, 0.0])
+    for _ in range(2):
+        _stream_cycle(rc)
+    with pytest.raises(ValueError, match=r"stale|observe it instead"):
+        rc.revise(1, 4, [0.0, 0.0])
+
+
 def test_observe_refuses_duplicates_future_stale_and_bad_values() -> None:
     rc = BSplineRC(_via(n=12, dim=2))
     with pytest.raises(ValueError, match="from the future"):

@@ -172,6 +172,8 @@ def test_no_update_comes_from_a_refused_or_injected_measurement(lossy):
                 offline.observe(key[0], key[1], errors[tuple(key)].error)
             for f in rep.get("filled", []):
                 offline.observe(int(f[0]), int(f[1]), np.array(f[2:]))
+            for f in rep.get("released", []):  # a held-back error a step released
+                offline.revise(int(f[0]), int(f[1]), np.array(f[2:]))
         next_point()
         if j % cfg.n == 0 and j // cfg.n in published:
             np.testing.assert_allclose(offline.control_points, published[j // cfg.n],
@@ -215,6 +217,11 @@ def test_a_bumped_camera_is_reported_as_a_lasting_step_and_learned_anew(tmp_path
     # the step's run was held back (persist - 1 of them), then the new level is used
     assert 1 <= sum(1 for c, _ in held if c == 2) <= 4
     assert sum(1 for c, _ in used if c == 3) >= 28
+    # and the held-back errors of the run, the step's own, are released: learned after all
+    released = [(int(f[0]), int(f[1])) for st in _statuses(out)
+                for f in (json.loads(st.message) if st.message else {}).get("released", [])]
+    assert released and set(released) <= {k for k in held if k[0] == 2}
+    assert "released by the lasting step they belong to" in rc_log
     cycles = json.loads((out / "summary.json").read_text())["cycles"]
     measured = [c["measured"]["knot_pos_rms"] for c in cycles]
     # the step shows in the measurements, then they converge again, to the level the

@@ -12,12 +12,9 @@ k_j) e_j - k_j v_j`` with noise ``v`` of variance ``sigma^2``, exactly.
 * **fast** -- ``k = 1`` (the paper's fast first cycles) while the error is still being
   learned: as long as it contracts, ``|e_j| <= fast_ratio |e_{j-1}|``;
 * **averaging** -- once it stops contracting (it is noise now), or lies within the noise
-  (``|e / sigma| <= noise_z``, once ``sigma`` is known), ``k = 1, 1/2, 1/3, ...``;
-  an error within the noise right after a cycle at ``k = 1`` starts at ``1/2``: that
-  cycle's error was the average's first term (a slow error that merely stopped
-  contracting, which need not be noise, starts at 1); never below ``floor`` (a slow
-  drift -- a warming link, a friction level -- is still followed; the error's variance
-  tends to ``floor / (2 - floor) sigma^2``);
+  (``|e / sigma| <= noise_z``, once ``sigma`` is known), ``k = 1, 1/2, 1/3, ...``, never
+  below ``floor`` (a slow drift -- a warming link, a friction level -- is still followed;
+  the error's variance tends to ``floor / (2 - floor) sigma^2``);
 * **restart** -- a lasting change (a bumped camera, a new payload) sends every via-point
   back to fast: either the caller says so (:meth:`DecreasingGain.restart`, e.g. on the
   rc's outlier-gate step) or the schedule sees it itself: ``change_persist`` via-points in
@@ -196,15 +193,10 @@ class DecreasingGain:
             within_noise = sigma is not None and size <= self.noise_z
             if contracting and not within_noise:
                 return 1.0
+            self._count[i] = 1  # this error starts the average: its gain is 1/1
             if previous is not None:  # learned at k = 1 last cycle: noise of 2 sigma^2
                 self._noise.append(e * e / 2)
-            if previous is None or not within_noise:
-                self._count[i] = 1  # this error starts the average: its gain is 1/1
-                return 1.0
-            # within the noise after a cycle at k = 1: that cycle's error was the average's
-            # first term and this one is its second (gain 1/2; at 1 it would be lost)
-            self._count[i] = 2
-            return max(self.floor, 0.5)
+            return 1.0
         self._noise.append(e * e * m / (m + 1))
         k = max(self.floor, 1.0 / (m + 1))
         self._count[i] = m + 1

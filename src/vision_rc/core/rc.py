@@ -260,6 +260,32 @@ class BSplineRC:
         if key in self._seen:
             raise ValueError(f"error for (cycle {cycle}, via {via_index}) was already observed")
         self._seen.add(key)
+        self._scatter_error(cycle, via_index, e)
+
+    def revise(self, cycle: int, via_index: int, change: ArrayLike) -> None:
+        """Add ``change`` to the error of via-point ``via_index`` observed in ``cycle``: the
+        same as if the error had been that much larger when it was observed, for the
+        control points not handed out yet; those already out get it on their next pass
+        (a late correction rolls forward, :meth:`next_control_point`). For a term that
+        was filled in and later turned out measurable (a held-back error that a
+        confirmed step shows was real). Refused (``ValueError``) for an error not
+        observed, or one more than a cycle old."""
+        key = (int(cycle), int(via_index))
+        if key not in self._seen:
+            raise ValueError(f"no error of (cycle {cycle}, via {via_index}) was observed to "
+                             "revise (observe it instead)")
+        if key[0] < self._next_cycle - 1:
+            raise ValueError(f"error for cycle {cycle} is stale: cycle {self._next_cycle} is "
+                             f"running, errors older than cycle {self._next_cycle - 1} are not "
+                             "applied")
+        d = np.asarray(change, dtype=float).reshape(-1)
+        if d.shape != (self.dim,):
+            raise ShapeError(f"change must have shape ({self.dim},), got {np.shape(change)}")
+        check_finite(d, "change")
+        self._scatter_error(*key, d)
+
+    def _scatter_error(self, cycle: int, via_index: int, e: FloatArray) -> None:
+        """Eq. (20)'s share of ``e`` onto every control point it corrects."""
         gained = e * self.kp if isinstance(self.kp, float) else self.kp @ e
         due = self._due
         for offset, rows, weights in self._scatter[via_index]:

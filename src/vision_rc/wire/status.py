@@ -75,4 +75,7 @@ class ReportList(StrEnum):
     HELD = "held"
     IGNORED = "ignored"  #: came while learning was off, or measured off the path
     FILLED = "filled"  #: ``[cycle, via, 6 values]`` predicted from the trusted ones
+    #: ``[cycle, via, 6 values]``: a held-back error a confirmed step released, the change
+    #: to the term filled in for it (:meth:`vision_rc.core.BSplineRC.revise`)
+    RELEASED = "released"
     EVENTS = "events"  #: texts: a bound hit, a step, a fault, the guard

@@ -7,7 +7,8 @@ measured off the path or one that never came is left out, never a zero error: it
 is filled from the prediction of the trusted ones (or interpolated once the next trusted
 one is in). Each error (and fill) is scaled by its via-point's learning gain
 (:mod:`vision_rc.core.gain`, ``[rc] gain_schedule``) before the learning law; a lasting
-step the outlier gate confirms raises the gain back to 1. Bad input (does not decode,
+step the outlier gate confirms raises the gain back to 1, and the errors it held back in
+the step's run are learned after all (they were the step). Bad input (does not decode,
 wrong stamp, repeated, out of range, late) is refused and counted by reason. What became
 of each cycle's errors is its :class:`~vision_rc.services.rc.state.CycleStats`.
 """
@@ -87,14 +88,17 @@ class ErrorIntake(RcState):
             log.warning("%s", text)
             self.report.event(text)
             self.gain.restart()  # learn the new level at full gain again
+            self._release(step.cycle * self.n + step.via_index)
         if verdict == Verdict.HELD:
             self.resolved.add(s)
             stats.held += 1
             self.report.add(ReportList.HELD, key)
             log.info("(cycle %d, via %d) held back: its error jumps beyond the outlier gate",
                      e.cycle, e.via_index)
-            self._fill(s)
+            self.held_run.append((s, e.error.copy(), self._fill(s)))
             return
+        if step is None:
+            self.held_run.clear()  # a trusted error ends a run of jumps
         self.cycle_errors[e.cycle].append(float(np.linalg.norm(e.error[:3])))
         if not self.learning:
             self.resolved.add(s)
@@ -120,7 +124,41 @@ class ErrorIntake(RcState):
         if self.unfilled:
             self._interpolate(s, e.error)
 
-    def _fill(self, s: int) -> None:
+    def _release(self, first: int) -> None:
+        """A lasting step is confirmed: the errors held back in its run (from stream knot
+        ``first`` on) were the step itself, not outliers. Each is learned after all, at the
+        restarted gain, in place of the term filled in for it
+        (:meth:`~vision_rc.core.BSplineRC.revise`; the control points already handed out
+        get the difference on their next pass): the via-points the step reached first are
+        then not learned a cycle late."""
+        for s, error, filled in self.held_run:
+            cycle, via = divmod(s, self.n)
+            if s < first or not self.learning:
+                continue
+            target = self.gain.gain(via) * error
+            try:
+                if filled is None:  # nothing was filled in: it waited to be interpolated
+                    if s not in self.unfilled:
+                        continue
+                    self.unfilled.remove(s)
+                    self.rc.observe(cycle, via, target)
+                else:
+                    self.rc.revise(cycle, via, target - filled)
+            except ValueError as exc:
+                log.info("(cycle %d, via %d) held back, not released: %s", cycle, via, exc)
+                continue
+            stats = self.stats[cycle]
+            stats.held -= 1
+            stats.used += 1
+            stats.released += 1
+            stats.filled -= filled is not None
+            change = target if filled is None else target - filled
+            self.report.add(ReportList.RELEASED, [cycle, via, *change.tolist()])  # exact
+            log.info("(cycle %d, via %d) held back, released: the step's own measurement",
+                     cycle, via)
+        self.held_run.clear()
+
+    def _fill(self, s: int) -> FloatArray | None:
         """A via-point without a trusted error: its term in eq. (20) from the prediction of
         the trusted ones (see :class:`~vision_rc.services.rc.gate.OutlierGate`), never from
         what was left out.
@@ -131,12 +169,12 @@ class ErrorIntake(RcState):
         """
         via = s % self.n
         if not self.learning:
-            return
+            return None
         prediction = self.gate.predict(via, self.commanded(s), s)
         if prediction is None:
             self.unfilled.append(s)  # interpolated once the next trusted error is in
-            return
-        self._observe_fill(s, prediction[0])
+            return None
+        return self._observe_fill(s, prediction[0])
 
     def _interpolate(self, s: int, error: FloatArray) -> None:
         """Fill the via-points before ``s`` that had nothing to be predicted from (a run of
@@ -156,15 +194,18 @@ class ErrorIntake(RcState):
                 estimate = e0 + (error - e0) * (p - s0) / (s - s0)
             self._observe_fill(p, estimate)
 
-    def _observe_fill(self, s: int, estimate: FloatArray) -> None:
+    def _observe_fill(self, s: int, estimate: FloatArray) -> FloatArray | None:
+        """Observe ``estimate`` for stream knot ``s`` at its gain; what was observed."""
         cycle, via = divmod(s, self.n)
+        observed = self.gain.gain(via) * estimate
         try:
-            self.rc.observe(cycle, via, self.gain.gain(via) * estimate)
+            self.rc.observe(cycle, via, observed)
         except ValueError as exc:
             log.info("(cycle %d, via %d) not filled: %s", cycle, via, exc)
-            return
+            return None
         self.stats[cycle].filled += 1
         self.report.add(ReportList.FILLED, [cycle, via, *estimate.tolist()])  # exact (repr)
+        return observed
 
     def _refuse(self, reason: str, detail: str) -> None:
         self.refused[reason] += 1

@@ -61,6 +61,7 @@ class CycleStats:
     ignored: int = 0  #: came while learning was off, or measured off the path ...
     off_path: int = 0  #: ... of those: measured off the path (re-entry)
     filled: int = 0  #: predicted from the trusted ones
+    released: int = 0  #: held back, then learned: a confirmed step's own run (in ``used``)
     bounded: int = 0  #: control points bounded to the deviation limit
 
 
@@ -93,7 +94,8 @@ class StatusReport:
                 part[ReportList.EVENTS] = events[:2]
                 events = events[2:]
             for name in list(report):
-                size = 8 if name == ReportList.FILLED else 40  # [c, v, 6 values] or [c, v]
+                size = (8 if name in (ReportList.FILLED, ReportList.RELEASED)
+                        else 40)  # [c, v, 6 values] or [c, v]
                 part[name], report[name] = report[name][:size], report[name][size:]
                 if not report[name]:
                     del report[name]
@@ -153,6 +155,9 @@ class RcState:
         self.sent: dict[int, FloatArray] = {}  # stream index -> control point handed out
         self.taps = fir_coefficients(cfg.degree)[1:]  # via i = sum taps[k] p[i + h - k]
         self.unfilled: list[int] = []  # stream knots with nothing to predict them from yet
+        #: the errors held back since the last trusted one: (stream knot, error, the term
+        #: filled in for it or None); a confirmed step releases them
+        self.held_run: list[tuple[int, FloatArray, FloatArray | None]] = []
         self.steps: list[StepEvent] = []
         self.frozen_reason = ""
         self.cycle_errors: defaultdict[int, list[float]] = defaultdict(list)

@@ -158,6 +158,9 @@ class SetpointStream(SafetyLayer):
                      "bounded", done, st.used, st.rejected, dict(st.rejected_reasons),
                      st.missing, st.held, st.ignored - st.off_path, st.off_path, st.filled,
                      st.bounded)
+            if st.released:
+                log.info("cycle %d: %d of the errors used were held back first, then released "
+                         "by the lasting step they belong to", done, st.released)
             self.end_cycle(done)
 
     def path_chunk(self) -> tuple[int, FloatArray]:
