@@ -176,7 +176,7 @@ def test_late_errors_roll_forward_not_lost() -> None:
     np.testing.assert_allclose(cycle2, expected.control_points, atol=1e-14)  # ... applied once
 
 
-def test_a_revised_error_is_the_error_plus_its_change_late_parts_rolling_forward() -> None:
+def test_a_revised_error_is_the_error_plus_its_change_for_the_points_still_to_come() -> None:
     via = _via(n=12, dim=1)
     e = np.random.default_rng(10).normal(size=(12, 1)) * 0.1
     change = np.zeros((12, 1))
@@ -191,7 +191,8 @@ def test_a_revised_error_is_the_error_plus_its_change_late_parts_rolling_forward
     expected = BSplineRC(via, r=4)
     expected.update(e + change)
     np.testing.assert_allclose(_stream_cycle(rc), expected.control_points, atol=1e-14)
-    # late: five control points of cycle 1 out before the revision; they get it a pass later
+    # late: five control points of cycle 1 out before the revision; they never get it
+    # (the next cycle measures what they left), the other seven do
     rc = BSplineRC(via, r=4)
     _stream_cycle(rc)
     for i in range(12):
@@ -204,7 +205,9 @@ def test_a_revised_error_is_the_error_plus_its_change_late_parts_rolling_forward
     without.update(e)
     np.testing.assert_allclose(np.array(early), without.control_points[:5], atol=1e-14)
     np.testing.assert_allclose(np.array(late), expected.control_points[5:], atol=1e-14)
-    np.testing.assert_allclose(_stream_cycle(rc), expected.control_points, atol=1e-14)
+    cycle2 = np.array(_stream_cycle(rc))
+    np.testing.assert_allclose(cycle2[:5], without.control_points[:5], atol=1e-14)
+    np.testing.assert_allclose(cycle2[5:], expected.control_points[5:], atol=1e-14)
 
 
 def test_revise_refuses_an_error_never_observed_a_stale_one_and_bad_values() -> None:

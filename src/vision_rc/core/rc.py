@@ -265,10 +265,11 @@ class BSplineRC:
     def revise(self, cycle: int, via_index: int, change: ArrayLike) -> None:
         """Add ``change`` to the error of via-point ``via_index`` observed in ``cycle``: the
         same as if the error had been that much larger when it was observed, for the
-        control points not handed out yet; those already out get it on their next pass
-        (a late correction rolls forward, :meth:`next_control_point`). For a term that
-        was filled in and later turned out measurable (a held-back error that a
-        confirmed step shows was real). Refused (``ValueError``) for an error not
+        control points not handed out yet. Those already out do not get it (unlike a
+        late :meth:`observe`, nothing rolls forward): the next cycle measures what they
+        left and learns it from there, which a rolled-forward share would count twice.
+        For a term that was filled in and later turned out measurable (a held-back error
+        that a confirmed step shows was real). Refused (``ValueError``) for an error not
         observed, or one more than a cycle old."""
         key = (int(cycle), int(via_index))
         if key not in self._seen:
@@ -282,14 +283,26 @@ class BSplineRC:
         if d.shape != (self.dim,):
             raise ShapeError(f"change must have shape ({self.dim},), got {np.shape(change)}")
         check_finite(d, "change")
-        self._scatter_error(*key, d)
+        self._scatter_error(*key, d, pending_only=True)
 
-    def _scatter_error(self, cycle: int, via_index: int, e: FloatArray) -> None:
-        """Eq. (20)'s share of ``e`` onto every control point it corrects."""
+    def _scatter_error(self, cycle: int, via_index: int, e: FloatArray,
+                       pending_only: bool = False) -> None:
+        """Eq. (20)'s share of ``e`` onto every control point it corrects (``pending_only``:
+        onto those not handed out yet)."""
         gained = e * self.kp if isinstance(self.kp, float) else self.kp @ e
         due = self._due
         for offset, rows, weights in self._scatter[via_index]:
-            due[(cycle + offset) % _RING, rows] += weights * gained
+            target = cycle + offset
+            if pending_only:
+                if target < self._next_cycle:
+                    continue
+                if target == self._next_cycle:  # rows before next_index are out already
+                    start = max(rows.start, self._next_index)
+                    if start >= rows.stop:
+                        continue
+                    weights = weights[start - rows.start:]
+                    rows = slice(start, rows.stop)
+            due[target % _RING, rows] += weights * gained
 
     def _scatter_plan(self, via_index: int) -> list[tuple[int, slice, FloatArray]]:
         # (cycle offset, contiguous rows, weights) for every control point this via
