@@ -233,8 +233,10 @@ def test_a_window_over_half_a_knot_or_with_a_tolerance_is_refused_naming_the_set
 
 def test_a_frame_far_from_its_windows_median_is_left_out_and_a_split_window_refused(launch):
     """A mis-detection or a flipped pose in one frame of a window must not reach the rc
-    diluted: frames beyond the rc's outlier gate (5 mm, 2 deg) from the window's median
-    are left out; when no frame is left (two frames 20 mm apart) the via-point is refused."""
+    diluted: frames beyond the rc's outlier gate (5 mm, 2 deg) from a robust line through
+    the window are left out, but an error that drifts along the path by more than that
+    across the window is kept whole; when no frame is left (two frames 20 mm apart) the
+    via-point is refused."""
     from vision_rc.services.tracker import TrackerService
     from vision_rc.vision.tracker import Quality, TrackResult
 
@@ -256,8 +258,15 @@ def test_a_frame_far_from_its_windows_median_is_left_out_and_a_split_window_refu
     assert out is not None and out.accepted
     np.testing.assert_allclose(out.error, fuse_window([-31 * MS, 31 * MS], np.array(near)))
     assert service.window_outliers == 1 and service.window_frames == 2
+    # a large error drifting 8 mm per frame along the path: nothing is left out
+    drift = [[0.02 + 0.008 * j, 0, 0, 0, 0, 0] for j in (-1, 0, 1)]
+    service._window[(0, 5)] = [(j * 31 * MS, accepted(e)) for j, e in zip((-1, 0, 1), drift,
+                                                                          strict=True)]
+    out = service.measure_knot(WindowClosed(0, 5))
+    assert out is not None and out.accepted and service.window_outliers == 1
+    np.testing.assert_allclose(out.error[0], 0.02, atol=1e-12)
     service._window[(0, 4)] = [(-31 * MS, accepted([0.0] * 6)),
                                (0, accepted([0.02, 0, 0, 0, 0, 0]))]
     refused = service.measure_knot(WindowClosed(0, 4))
     assert refused is not None and not refused.accepted and refused.reason == "window_disagrees"
-    assert [e.accepted for e in published] == [True, False]
+    assert [e.accepted for e in published] == [True, True, False]

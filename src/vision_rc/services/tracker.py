@@ -18,9 +18,10 @@ stamped with the via-point's instant (docs/architecture.md §4). With ``[tracker
 via_window_ms`` every frame within that of the instant is measured
 (:class:`~vision_rc.task.via_frames.ViaFrameWindow`) and their errors are fused into the
 via-point's one (:func:`~vision_rc.task.via_frames.fuse_window`), published when the window
-is closed; refused frames are left out, and so are accepted ones far from the window's
-median (:data:`WINDOW_SPREAD_M`, :data:`WINDOW_SPREAD_RAD`); a window without a frame
-left is a refusal (the most frequent reason, or ``window_disagrees``). Free-running frames go
+is closed; refused frames are left out, and so are accepted ones far from the rest of
+the window (:data:`WINDOW_SPREAD_M`, :data:`WINDOW_SPREAD_RAD` from a robust line through
+them); a window without a frame left is a refusal (the most frequent reason, or
+``window_disagrees``). Free-running frames go
 through a ring of one (only the latest is measured, by a second tracker) and feed
 ``tracker/pose`` for display.
 
@@ -77,10 +78,10 @@ FramePair = tuple[int, RgbPixels, DepthMetres]
 KnotFrame = tuple[int, RgbPixels, DepthMetres, ViaMatch | None]
 #: a predicate-routed via-point frame (its via-point is the one at its stamp)
 _BY_STAMP = ViaMatch(-1, -1, 0)
-#: a frame of a via-point window this far from the window's median error (position,
-#: rotation) is left out of it: the rc's own outlier gate (``[rc] outlier_gate_m`` /
-#: ``outlier_gate_deg``) at its defaults; the frames of one window differ by the
-#: tracker's noise (0.03-0.07 mm) and the error's slope along the path (well under 1 mm)
+#: a frame of a via-point window this far from a robust line through the window's errors
+#: (position, rotation; two frames: from their mean) is left out of it: the rc's own
+#: outlier gate (``[rc] outlier_gate_m`` / ``outlier_gate_deg``) at its defaults; about
+#: the line the frames of one window differ by the tracker's noise (0.03-0.07 mm)
 WINDOW_SPREAD_M = 0.005
 WINDOW_SPREAD_RAD = float(np.radians(2.0))
 #: seconds the loop waits for a frame before it looks at ``stop`` again
@@ -324,15 +325,15 @@ class TrackerService:
         results = self._window.pop(key, [])
         used = [(offset, r) for offset, r in results if r.accepted and r.error is not None]
         self.windows += 1
-        if used:  # a frame far from the others (a mis-detection, a flip) is left out
-            errors = np.array([r.error for _o, r in used])
-            apart = errors - np.median(errors, axis=0)
+        if len(used) > 1:  # a frame far from the others (a mis-detection, a flip) is left out
+            apart = _apart_from_window([o for o, _r in used],
+                                       np.array([r.error for _o, r in used]))
             keep = ((np.linalg.norm(apart[:, :3], axis=1) <= WINDOW_SPREAD_M)
                     & (np.linalg.norm(apart[:, 3:], axis=1) <= WINDOW_SPREAD_RAD))
             if not keep.all():
                 self.window_outliers += int((~keep).sum())
                 log.warning("(cycle %d, via %d): %d of %d frames of the window left out, "
-                            "over %.0f mm or %.0f deg from its median", *key,
+                            "over %.0f mm or %.0f deg from the others", *key,
                             int((~keep).sum()), len(used), WINDOW_SPREAD_M * 1e3,
                             np.degrees(WINDOW_SPREAD_RAD))
             used = [u for u, k in zip(used, keep, strict=True) if k]
@@ -374,6 +375,23 @@ class TrackerService:
         if result.accepted and result.base_T_marker is not None:
             self.pose_pub.put(msg.PoseStamped(result.stamp_ns, "base",
                                               result.base_T_marker).encode())
+
+
+def _apart_from_window(offsets_ns: list[int], errors: NDArray[np.float64]
+                       ) -> NDArray[np.float64]:
+    """How far each frame's error ``(k, 6)`` lies from the rest of its window: from a
+    Theil-Sen line through them (per coordinate, robust to a wrong frame; the error may
+    drift along the path by millimetres within the window while it is still large), or,
+    for two frames, from their mean (which of two is wrong cannot be told)."""
+    if len(offsets_ns) < 3:
+        apart: NDArray[np.float64] = errors - errors.mean(axis=0)
+        return apart
+    from scipy.stats import theilslopes
+
+    t = np.asarray(offsets_ns, dtype=float) * 1e-9
+    line = np.array([theilslopes(errors[:, c], t)[:2] for c in range(errors.shape[1])])
+    apart = errors - (line[:, 1] + np.outer(t, line[:, 0]))
+    return apart
 
 
 def _quality(result: TrackResult) -> float:
