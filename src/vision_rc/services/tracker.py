@@ -439,7 +439,7 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event) -> int:
              service.knot_frames_measured, counts, dict(pairer.refused))
     if service.window_ns:
         log.info("via-point windows of +-%.1f ms: %d windows fused from %d accepted frames "
-                 "(%d left out, far from their window's median)", 1e-6 * service.window_ns,
+                 "(%d left out, far from the rest of their window)", 1e-6 * service.window_ns,
                  service.windows, service.window_frames, service.window_outliers)
     elif service.off_instant and isinstance(service.selector, ViaFrameSelector):
         log.info("free-running camera: %d via-point frames off their instant (within %.1f "
