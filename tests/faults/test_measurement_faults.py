@@ -172,7 +172,8 @@ def test_no_update_comes_from_a_refused_or_injected_measurement(lossy):
                 offline.observe(key[0], key[1], errors[tuple(key)].error)
             for f in rep.get("filled", []):
                 offline.observe(int(f[0]), int(f[1]), np.array(f[2:]))
-            for f in rep.get("released", []):  # a held-back error a step released
+            # a held-back error a step released; the errors before a step, revised by it
+            for f in rep.get("released", []) + rep.get("revised", []):
                 offline.revise(int(f[0]), int(f[1]), np.array(f[2:]))
         next_point()
         if j % cfg.n == 0 and j // cfg.n in published:
@@ -222,6 +223,11 @@ def test_a_bumped_camera_is_reported_as_a_lasting_step_and_learned_anew(tmp_path
                 for f in (json.loads(st.message) if st.message else {}).get("released", [])]
     assert released and set(released) <= {k for k in held if k[0] == 2}
     assert "released by the lasting step they belong to" in rc_log
+    # and the r = 4 errors before the step's first jump (the end of cycle 1) revised by it
+    revised = [(int(f[0]), int(f[1])) for st in _statuses(out)
+               for f in (json.loads(st.message) if st.message else {}).get("revised", [])]
+    n = probe.cell_config.n
+    assert revised == [(1, n - 4), (1, n - 3), (1, n - 2), (1, n - 1)]
     cycles = json.loads((out / "summary.json").read_text())["cycles"]
     measured = [c["measured"]["knot_pos_rms"] for c in cycles]
     # the step shows in the measurements, then they converge again, to the level the

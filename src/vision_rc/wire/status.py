@@ -78,4 +78,7 @@ class ReportList(StrEnum):
     #: ``[cycle, via, 6 values]``: a held-back error a confirmed step released, the change
     #: to the term filled in for it (:meth:`vision_rc.core.BSplineRC.revise`)
     RELEASED = "released"
+    #: ``[cycle, via, 6 values]``: a used error before a confirmed step, revised by the
+    #: step (:meth:`vision_rc.services.rc.intake.ErrorIntake._release`)
+    REVISED = "revised"
     EVENTS = "events"  #: texts: a bound hit, a step, a fault, the guard

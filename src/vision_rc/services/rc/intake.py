@@ -88,7 +88,7 @@ class ErrorIntake(RcState):
             log.warning("%s", text)
             self.report.event(text)
             self.gain.restart()  # learn the new level at full gain again
-            self._release(step.cycle * self.n + step.via_index)
+            self._release(step.cycle * self.n + step.via_index, step.step)
         if verdict == Verdict.HELD:
             self.resolved.add(s)
             stats.held += 1
@@ -124,13 +124,21 @@ class ErrorIntake(RcState):
         if self.unfilled:
             self._interpolate(s, e.error)
 
-    def _release(self, first: int) -> None:
+    def _release(self, first: int, step: FloatArray) -> None:
         """A lasting step is confirmed: the errors held back in its run (from stream knot
         ``first`` on) were the step itself, not outliers. Each is learned after all, at the
         restarted gain, in place of the term filled in for it
-        (:meth:`~vision_rc.core.BSplineRC.revise`; the control points already handed out
-        get the difference on their next pass): the via-points the step reached first are
-        then not learned a cycle late."""
+        (:meth:`~vision_rc.core.BSplineRC.revise`, for the control points not handed out
+        yet): the via-points the step reached first are then not learned a cycle late.
+
+        The ``r`` errors before ``first`` are revised by the ``step`` too. Eq. (20) mixes
+        them into the control points of the via-points just after the step, which need
+        the step's correction; left as measured (without it) those via-points come out
+        short next cycle, and that shortfall is learned from them again while the errors
+        of the cycle's later via-points bring the missing share as well: counted twice,
+        they overshoot a cycle later (via-point 0 by 1.2 mm after a bump at the cycle
+        seam). Only control points not handed out yet are changed, and those shape
+        via-points after the step."""
         for s, error, filled in self.held_run:
             cycle, via = divmod(s, self.n)
             if s < first or not self.learning:
@@ -157,6 +165,20 @@ class ErrorIntake(RcState):
             log.info("(cycle %d, via %d) held back, released: the step's own measurement",
                      cycle, via)
         self.held_run.clear()
+        if not self.learning:
+            return
+        for s in range(max(0, first - self.r), first):
+            cycle, via = divmod(s, self.n)
+            change = self.gain.gain(via) * step
+            try:
+                self.rc.revise(cycle, via, change)
+            except ValueError as exc:  # never observed, or too old: nothing to revise
+                log.info("(cycle %d, via %d) before the step, not revised: %s", cycle, via,
+                         exc)
+                continue
+            self.report.add(ReportList.REVISED, [cycle, via, *change.tolist()])  # exact
+        log.info("the %d errors before the step revised by it (eq. 20 mixes them into the "
+                 "via-points after it)", min(self.r, first))
 
     def _fill(self, s: int) -> FloatArray | None:
         """A via-point without a trusted error: its term in eq. (20) from the prediction of

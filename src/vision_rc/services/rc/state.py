@@ -94,7 +94,8 @@ class StatusReport:
                 part[ReportList.EVENTS] = events[:2]
                 events = events[2:]
             for name in list(report):
-                size = (8 if name in (ReportList.FILLED, ReportList.RELEASED)
+                size = (8 if name in (ReportList.FILLED, ReportList.RELEASED,
+                                      ReportList.REVISED)
                         else 40)  # [c, v, 6 values] or [c, v]
                 part[name], report[name] = report[name][:size], report[name][size:]
                 if not report[name]:
