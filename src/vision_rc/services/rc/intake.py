@@ -7,8 +7,9 @@ measured off the path or one that never came is left out, never a zero error: it
 is filled from the prediction of the trusted ones (or interpolated once the next trusted
 one is in). Each error (and fill) is scaled by its via-point's learning gain
 (:mod:`vision_rc.core.gain`, ``[rc] gain_schedule``) before the learning law; a lasting
-step the outlier gate confirms raises the gain back to 1, and the errors it held back in
-the step's run are learned after all (they were the step). Bad input (does not decode,
+step the outlier gate confirms raises the gain back to 1, the errors it held back in the
+step's run are learned after all (they were the step) and the ``r`` errors before it are
+revised by the step (:meth:`ErrorIntake._release`). Bad input (does not decode,
 wrong stamp, repeated, out of range, late) is refused and counted by reason. What became
 of each cycle's errors is its :class:`~vision_rc.services.rc.state.CycleStats`.
 """
