@@ -258,7 +258,6 @@ class TrackerService:
         self.windows = 0
         self.window_outliers = 0
         self.measured = 0  # via-point errors published
-        self.knot_frames_measured = 0
         #: via-point frames measured off their instant, and the largest |offset| (ns)
         self.off_instant = 0
         self.largest_offset_ns = 0
@@ -309,7 +308,6 @@ class TrackerService:
             self.largest_offset_ns = max(self.largest_offset_ns, abs(match.offset_ns))
         via = self._via(via_index, self.desired_pose(via_index, match.offset_ns), cycle)
         result = self.knot_tracker.process(frame, via)
-        self.knot_frames_measured += 1
         self._publish_pose(result)
         if self.window_ns:
             self._window.setdefault(match.key, []).append((match.offset_ns, result))
@@ -325,9 +323,10 @@ class TrackerService:
         results = self._window.pop(key, [])
         used = [(offset, r) for offset, r in results if r.accepted and r.error is not None]
         self.windows += 1
+        offsets = np.array([o for o, _r in used], dtype=np.int64)
+        errors = np.array([r.error for _o, r in used]).reshape(len(used), 6)
         if len(used) > 1:  # a frame far from the others (a mis-detection, a flip) is left out
-            apart = _apart_from_window([o for o, _r in used],
-                                       np.array([r.error for _o, r in used]))
+            apart = _apart_from_window(offsets, errors)
             keep = ((np.linalg.norm(apart[:, :3], axis=1) <= WINDOW_SPREAD_M)
                     & (np.linalg.norm(apart[:, 3:], axis=1) <= WINDOW_SPREAD_RAD))
             if not keep.all():
@@ -337,6 +336,7 @@ class TrackerService:
                             int((~keep).sum()), len(used), WINDOW_SPREAD_M * 1e3,
                             np.degrees(WINDOW_SPREAD_RAD))
             used = [u for u, k in zip(used, keep, strict=True) if k]
+            offsets, errors = offsets[keep], errors[keep]
         self.window_frames += len(used)
         if not used:
             reasons = Counter(str(r.reason) if r.reason is not None else "no_error"
@@ -344,7 +344,7 @@ class TrackerService:
             reason = ("window_disagrees" if any(r.accepted for _o, r in results)
                       else reasons.most_common(1)[0][0] if reasons else "no_frame")
             return self._publish_error(*key, None, 0.0, reason)
-        error = fuse_window([o for o, _r in used], np.array([r.error for _o, r in used]))
+        error = fuse_window(offsets, errors)
         quality = float(np.mean([_quality(r) for _o, r in used]))
         return self._publish_error(*key, error, quality, "")
 
@@ -377,7 +377,7 @@ class TrackerService:
                                               result.base_T_marker).encode())
 
 
-def _apart_from_window(offsets_ns: list[int], errors: NDArray[np.float64]
+def _apart_from_window(offsets_ns: NDArray[np.int64], errors: NDArray[np.float64]
                        ) -> NDArray[np.float64]:
     """How far each frame's error ``(k, 6)`` lies from the rest of its window: from a
     Theil-Sen line through them (per coordinate, robust to a wrong frame; the error may
@@ -436,7 +436,7 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event) -> int:
                  service.injected)
     counts = dict(service.knot_tracker.counters)
     log.info("tracker stopped: %d via-point frames %s; frames refused on the wire %s",
-             service.knot_frames_measured, counts, dict(pairer.refused))
+             service.knot_tracker.counters["frames"], counts, dict(pairer.refused))
     if service.window_ns:
         log.info("via-point windows of +-%.1f ms: %d windows fused from %d accepted frames "
                  "(%d left out, far from the rest of their window)", 1e-6 * service.window_ns,
@@ -446,7 +446,7 @@ def run(launch: LaunchFile, transport: Transport, stop: threading.Event) -> int:
                  "ms, the largest %.1f ms off), measured against the desired path there",
                  service.off_instant, 1e-6 * service.selector.tolerance_ns,
                  1e-6 * service.largest_offset_ns)
-    total = service.knot_frames_measured + frames
+    total = service.knot_tracker.counters["frames"] + frames
     log.info("timing: detect+pose %.2f s for %d frames (%.1f ms/frame), %d free-running frames "
              "dropped by the ring of one", busy, total, 1e3 * busy / max(1, total),
              pairer.latest.dropped)

@@ -140,19 +140,23 @@ class ErrorIntake(RcState):
         they overshoot a cycle later (via-point 0 by 1.2 mm after a bump at the cycle
         seam). Only control points not handed out yet are changed, and those shape
         via-points after the step."""
-        for s, error, filled in self.held_run:
+        held, self.held_run = self.held_run, []
+        if not self.learning:  # nothing was filled in, nothing is learned
+            return
+        for s, error, filled in held:
             cycle, via = divmod(s, self.n)
-            if s < first or not self.learning:
+            if s < first:
                 continue
             target = self.gain.gain(via) * error
+            change = target if filled is None else target - filled
             try:
                 if filled is None:  # nothing was filled in: it waited to be interpolated
                     if s not in self.unfilled:
                         continue
                     self.unfilled.remove(s)
-                    self.rc.observe(cycle, via, target)
+                    self.rc.observe(cycle, via, change)
                 else:
-                    self.rc.revise(cycle, via, target - filled)
+                    self.rc.revise(cycle, via, change)
             except ValueError as exc:
                 log.info("(cycle %d, via %d) held back, not released: %s", cycle, via, exc)
                 continue
@@ -161,13 +165,9 @@ class ErrorIntake(RcState):
             stats.used += 1
             stats.released += 1
             stats.filled -= filled is not None
-            change = target if filled is None else target - filled
             self.report.add(ReportList.RELEASED, [cycle, via, *change.tolist()])  # exact
             log.info("(cycle %d, via %d) held back, released: the step's own measurement",
                      cycle, via)
-        self.held_run.clear()
-        if not self.learning:
-            return
         for s in range(max(0, first - self.r), first):
             cycle, via = divmod(s, self.n)
             change = self.gain.gain(via) * step
